@@ -11,13 +11,16 @@ transitions of the paper's sampler:
     inertial parameters learned as well (one positive scale per link, so the bodies stay
     physical).
 
+Every network sees the angles as ``(cos q, sin q)`` (``periodic=True``), so it is periodic
+in them as the physics is; ``--raw-angles`` feeds raw angles, as the paper did.
+
 The structure helps at every size: (c) beats (b), which beats (a), and (d) corrects the
 wrong URDF, recovering the link masses to within a few percent. Composing (c) and (d)
 takes one line each::
 
-    prior = hs.from_urdf(system, dissipation="learned")
+    prior = hs.from_urdf(system, dissipation="learned", periodic=True)
     fixed = hs.from_urdf(wrong_urdf_system, mass="physical", potential="physical",
-                         physical="scale", dissipation="learned")
+                         physical="scale", dissipation="learned", periodic=True)
 
 Run ``python examples/furuta_prior.py`` (a few minutes on 2 cores) or ``--quick`` (CI).
 It prints a table, and writes a JSON and a PNG whose paths it prints.
@@ -48,16 +51,21 @@ MODELS = {
 }
 
 
-def build(key: str, system: hs.System, wrong: hs.System) -> hs.DynamicsModel:
+def build(key: str, system: hs.System, wrong: hs.System, periodic: bool) -> hs.DynamicsModel:
     """The four models; each is one line of hybridsmm."""
     if key == "a":
-        return hs.build_model("bbnn", system)
+        return hs.build_model("bbnn", system, periodic=periodic)
     if key == "b":
-        return hs.build_model("smmc", system)
+        return hs.build_model("smmc", system, periodic=periodic)
     if key == "c":
-        return hs.from_urdf(system, dissipation="learned")
+        return hs.from_urdf(system, dissipation="learned", periodic=periodic)
     return hs.from_urdf(
-        wrong, mass="physical", potential="physical", physical="scale", dissipation="learned"
+        wrong,
+        mass="physical",
+        potential="physical",
+        physical="scale",
+        dissipation="learned",
+        periodic=periodic,
     )
 
 
@@ -68,6 +76,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("results/furuta_prior"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument(
+        "--raw-angles",
+        action="store_true",
+        help="networks see raw angles, as in the paper (default: cos/sin of the angles)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     sizes = (256,) if args.quick else (256, 1024)
@@ -85,7 +98,7 @@ def main() -> None:
         epochs = math.ceil(steps / math.ceil(len(train) / 256))  # same step budget per size
         for key in MODELS:
             torch.manual_seed(args.seed)
-            model = build(key, system, wrong)
+            model = build(key, system, wrong, periodic=not args.raw_angles)
             cfg = TrainingConfig(epochs=epochs, patience=epochs // 4, seed=args.seed)
             t0 = time.perf_counter()
             Trainer(model, cfg).fit(train, val)
@@ -119,7 +132,16 @@ def main() -> None:
 
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "results.json").write_text(
-        json.dumps({"steps": steps, "n_test": n_test, "seed": args.seed, "rows": rows}, indent=1)
+        json.dumps(
+            {
+                "steps": steps,
+                "n_test": n_test,
+                "seed": args.seed,
+                "periodic": not args.raw_angles,
+                "rows": rows,
+            },
+            indent=1,
+        )
     )
     png = plot(rows, sizes, args.out / "furuta_prior.png")
     print(f"\nwrote {args.out / 'results.json'} and {png}")

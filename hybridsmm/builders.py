@@ -45,7 +45,7 @@ from .components import (
     ZeroPotential,
 )
 from .components.physical import InertialParameters, PhysicalMassMatrix, PhysicalPotential
-from .exceptions import UnknownNameError
+from .exceptions import ShapeError, UnknownNameError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 from .systems import System
 from .systems import load as load_system
@@ -66,6 +66,7 @@ def smmc(
     hidden: Sequence[int] = (32, 32, 32),
     activation: str = "tanh",
     angle_mask: Sequence[bool] | None = None,
+    periodic: bool = False,
 ) -> StructuredMechanicalModel:
     """Fully black-box SMM-C: Cholesky-net ``M``, MLP ``V``, MLP ``B``, MLP ``F̃`` (float64).
 
@@ -77,12 +78,22 @@ def smmc(
     N = 1024 (2000 epochs) reached test MSE 0.36–0.55, only ~4× below the BBNN; with this init
     0.05–0.12 (seeds 0, 1), and cartpole improved too (seed 0: 0.050 -> 0.008). See
     ``CholeskyMassMatrixNet(diag_init=...)``.
+
+    Args:
+        nq, nu: coordinates and inputs.
+        hidden: widths of every network; activation: their activation.
+        angle_mask: ``(nq,)`` True for angular coordinates (wrapped errors).
+        periodic: feed the angular coordinates (``angle_mask``) to every network as
+            ``(cos q_i, sin q_i)`` instead of raw ``q`` (the paper feeds raw ``q``). The
+            networks are then 2π-periodic in the angles, as the true dynamics are (see
+            ``examples/furuta_prior.py`` for its effect with little data).
     """
+    per = _periodic(periodic, angle_mask, nq)
     return StructuredMechanicalModel(
-        CholeskyMassMatrixNet(nq, hidden, activation, diag_init=10.0),
-        PotentialNet(nq, hidden, activation),
-        input_matrix=InputMatrixNet(nq, nu, hidden, activation),
-        dissipation=DissipationNet(nq, hidden, activation, zero_init=True),
+        CholeskyMassMatrixNet(nq, hidden, activation, diag_init=10.0, periodic=per),
+        PotentialNet(nq, hidden, activation, periodic=per),
+        input_matrix=InputMatrixNet(nq, nu, hidden, activation, periodic=per),
+        dissipation=DissipationNet(nq, hidden, activation, zero_init=True, periodic=per),
         angle_mask=angle_mask,
     ).double()
 
@@ -93,12 +104,17 @@ def smm(
     hidden: Sequence[int] = (32, 32, 32),
     activation: str = "tanh",
     angle_mask: Sequence[bool] | None = None,
+    periodic: bool = False,
 ) -> StructuredMechanicalModel:
-    """General SMM: Cholesky-net ``M``, MLP ``V``, MLP ``F(q, q̇, u)`` (float64)."""
+    """General SMM: Cholesky-net ``M``, MLP ``V``, MLP ``F(q, q̇, u)`` (float64).
+
+    ``periodic``: as in :func:`smmc`.
+    """
+    per = _periodic(periodic, angle_mask, nq)
     return StructuredMechanicalModel(
-        CholeskyMassMatrixNet(nq, hidden, activation),
-        PotentialNet(nq, hidden, activation),
-        force=ForceNet(nq, nu, hidden, activation),
+        CholeskyMassMatrixNet(nq, hidden, activation, periodic=per),
+        PotentialNet(nq, hidden, activation, periodic=per),
+        force=ForceNet(nq, nu, hidden, activation, periodic=per),
         angle_mask=angle_mask,
     ).double()
 
@@ -109,9 +125,22 @@ def bbnn(
     hidden: Sequence[int] = (128, 128, 128),
     activation: str = "tanh",
     angle_mask: Sequence[bool] | None = None,
+    periodic: bool = False,
 ) -> BlackBoxModel:
-    """The paper's black-box network (float64)."""
-    return BlackBoxModel(nq, nu, hidden, activation, angle_mask=angle_mask).double()
+    """The paper's black-box network (float64); ``periodic`` as in :func:`smmc`."""
+    per = _periodic(periodic, angle_mask, nq)
+    return BlackBoxModel(nq, nu, hidden, activation, angle_mask=angle_mask, periodic=per).double()
+
+
+def _periodic(periodic: bool, angle_mask, nq: int) -> list[bool] | None:
+    if not periodic:
+        return None
+    if angle_mask is None:
+        raise ShapeError("periodic=True needs the angle_mask of the coordinates")
+    mask = [bool(a) for a in angle_mask]
+    if len(mask) != nq:
+        raise ShapeError(f"angle_mask has {len(mask)} entries for nq={nq}")
+    return mask
 
 
 def _options(term: str, table: dict[str, Callable], choice: str):
@@ -134,6 +163,7 @@ def from_urdf(
     variant: str = "paper",
     actuated: Sequence[str] | None = None,
     physical: str = "log_cholesky",
+    periodic: bool = False,
 ) -> StructuredMechanicalModel:
     """Compose an SMM-C from a URDF, choosing per term what is known and what is learned.
 
@@ -148,6 +178,7 @@ def from_urdf(
             parameters per body) or ``"scale"`` (one positive factor per body); see
             :class:`~hybridsmm.components.physical.InertialParameters`. ``mass`` and
             ``potential`` both ``physical`` share one set of parameters.
+        periodic: the learned terms see angles as ``(cos q_i, sin q_i)`` (see :func:`smmc`).
 
     Returns:
         a float64 :class:`~hybridsmm.models.StructuredMechanicalModel`; known terms hold no
@@ -157,6 +188,7 @@ def from_urdf(
         system = load_system(system, variant=variant, actuated=actuated)
     robot, nq, nu = system.robot, system.nq, system.nu
     h = tuple(hidden) if hidden is not None else paper_widths(system.name)[0]
+    per = _periodic(periodic, system.angle_mask, nq)
     shared: list[InertialParameters] = []
 
     def inertial() -> InertialParameters:  # one parameter set for M and V
@@ -166,39 +198,41 @@ def from_urdf(
 
     masses = {
         "known": lambda: PinocchioMassMatrix(robot),
-        "learned": lambda: CholeskyMassMatrixNet(nq, h, activation),
+        "learned": lambda: CholeskyMassMatrixNet(nq, h, activation, periodic=per),
         "known+residual": lambda: MassMatrixSum(
-            PinocchioMassMatrix(robot), CholeskyMassMatrixNet(nq, h, activation, psd=True)
+            PinocchioMassMatrix(robot),
+            CholeskyMassMatrixNet(nq, h, activation, psd=True, periodic=per),
         ),
         "physical": lambda: PhysicalMassMatrix(inertial()),
     }
     potentials = {
         "known": lambda: PinocchioPotential(robot),
-        "learned": lambda: PotentialNet(nq, h, activation),
+        "learned": lambda: PotentialNet(nq, h, activation, periodic=per),
         "zero": lambda: ZeroPotential(nq),
         "known+residual": lambda: PotentialSum(
-            PinocchioPotential(robot), _zero_potential_net(nq, h, activation)
+            PinocchioPotential(robot), _zero_potential_net(nq, h, activation, per)
         ),
         "physical": lambda: PhysicalPotential(inertial()),
     }
     inputs = {
         "known": system.selection_matrix,
-        "learned": lambda: InputMatrixNet(nq, nu, h, activation),
+        "learned": lambda: InputMatrixNet(nq, nu, h, activation, periodic=per),
         "known+residual": lambda: InputMatrixSum(
-            system.selection_matrix(), _zero_input_net(nq, nu, h, activation)
+            system.selection_matrix(), _zero_input_net(nq, nu, h, activation, per)
         ),
     }
     dissipations = {
         "zero": lambda: ZeroDissipation(nq),
         "known": lambda: JointFriction.from_robot(robot),
         "friction": lambda: JointFriction.from_robot(robot, learnable=True),
-        "learned": lambda: DissipationNet(nq, h, activation),
+        "learned": lambda: DissipationNet(nq, h, activation, periodic=per),
         "known+residual": lambda: DissipationSum(
-            JointFriction.from_robot(robot), DissipationNet(nq, h, activation, zero_init=True)
+            JointFriction.from_robot(robot),
+            DissipationNet(nq, h, activation, zero_init=True, periodic=per),
         ),
         "friction+residual": lambda: DissipationSum(
             JointFriction.from_robot(robot, learnable=True),
-            DissipationNet(nq, h, activation, zero_init=True),
+            DissipationNet(nq, h, activation, zero_init=True, periodic=per),
         ),
     }
     model = StructuredMechanicalModel(
@@ -211,15 +245,15 @@ def from_urdf(
     return model.double()
 
 
-def _zero_potential_net(nq, h, activation):
-    net = PotentialNet(nq, h, activation)
+def _zero_potential_net(nq, h, activation, per):
+    net = PotentialNet(nq, h, activation, periodic=per)
     for p in net.net.layers[-1].parameters():
         p.data.zero_()
     return net
 
 
-def _zero_input_net(nq, nu, h, activation):
-    net = InputMatrixNet(nq, nu, h, activation)
+def _zero_input_net(nq, nu, h, activation, per):
+    net = InputMatrixNet(nq, nu, h, activation, periodic=per)
     for p in net.net.layers[-1].parameters():
         p.data.zero_()
     return net
@@ -238,7 +272,11 @@ MODEL_KINDS = {
 
 
 def build_model(
-    kind: str, system: System | str, variant: str = "paper", hidden=None
+    kind: str,
+    system: System | str,
+    variant: str = "paper",
+    hidden=None,
+    periodic: bool = False,
 ) -> DynamicsModel:
     """Build a model of a named kind for a system (see :data:`MODEL_KINDS`).
 
@@ -247,6 +285,8 @@ def build_model(
         system: a :class:`~hybridsmm.systems.System` or a system name.
         variant: variant if ``system`` is a name.
         hidden: override the paper's widths.
+        periodic: networks see angles as ``(cos q_i, sin q_i)`` (see :func:`smmc`); no
+            effect on ``true``.
 
     Raises:
         UnknownNameError: unknown kind, listing the valid ones.
@@ -258,17 +298,16 @@ def build_model(
     smm_w, bb_w = paper_widths(system.name)
     nq, nu, mask = system.nq, system.nu, system.angle_mask
     if kind == "bbnn":
-        return bbnn(nq, nu, hidden or bb_w, angle_mask=mask)
+        return bbnn(nq, nu, hidden or bb_w, angle_mask=mask, periodic=periodic)
     if kind == "smmc":
-        return smmc(nq, nu, hidden or smm_w, angle_mask=mask)
+        return smmc(nq, nu, hidden or smm_w, angle_mask=mask, periodic=periodic)
     if kind == "smm":
-        return smm(nq, nu, hidden or smm_w, angle_mask=mask)
+        return smm(nq, nu, hidden or smm_w, angle_mask=mask, periodic=periodic)
+    kw = {"hidden": hidden, "periodic": periodic}
     if kind == "prior":
-        return from_urdf(system, dissipation="learned", hidden=hidden)
+        return from_urdf(system, dissipation="learned", **kw)
     if kind == "prior_friction":
-        return from_urdf(system, dissipation="friction", hidden=hidden)
+        return from_urdf(system, dissipation="friction", **kw)
     if kind == "prior_physical":
-        return from_urdf(
-            system, mass="physical", potential="physical", dissipation="learned", hidden=hidden
-        )
+        return from_urdf(system, mass="physical", potential="physical", dissipation="learned", **kw)
     return system.true_model

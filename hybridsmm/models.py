@@ -32,7 +32,7 @@ from .components import (
     Potential,
     ZeroDissipation,
 )
-from .components._mlp import MLP
+from .components._mlp import MLP, periodic_inputs
 from .exceptions import NonFiniteError, ShapeError, StructureError
 
 __all__ = ["DynamicsModel", "StructuredMechanicalModel", "BlackBoxModel", "check_inputs"]
@@ -287,6 +287,9 @@ class BlackBoxModel(DynamicsModel):
         hidden: widths (paper: ``(128, 128, 128)``; double cart-pole ``(256,)*4``).
         activation: MLP activation.
         angle_mask: optional ``(nq,)`` metadata.
+        periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
+            as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
+            in the paper).
     """
 
     has_structure = False
@@ -298,10 +301,13 @@ class BlackBoxModel(DynamicsModel):
         hidden: Sequence[int] = (128, 128, 128),
         activation: str = "tanh",
         angle_mask: Sequence[bool] | None = None,
+        periodic: Sequence[bool] | None = None,
     ):
         super().__init__()
         self.nq, self.nu = nq, nu
-        self.net = MLP(2 * nq + nu, nq, hidden, activation)
+        self.net = MLP(
+            2 * nq + nu, nq, hidden, activation, periodic=periodic_inputs(periodic, nq, nq + nu)
+        )
         self.angle_mask = tuple(bool(a) for a in angle_mask) if angle_mask is not None else None
 
     def _acceleration(self, q, v, u):

@@ -16,6 +16,7 @@ along the trajectory :math:`q(t) = q_0 + v_0 t + \\tfrac12 a t^2`.
 from __future__ import annotations
 
 import functools
+import math
 
 import pytest
 import torch
@@ -40,11 +41,15 @@ def _rand(*shape, seed=0, scale=2.0):
 
 
 # ---------------------------------------------------------------------- MLP
+PERIODIC = [None, (True, False, False), (False, True, True), (True, True, True)]
+
+
+@pytest.mark.parametrize("periodic", PERIODIC)
 @pytest.mark.parametrize("activation", ACTIVATIONS)
 @pytest.mark.parametrize("hidden", [(), (7,), (16, 8, 5)])
-def test_mlp_forward_jacobian_matches_autograd(activation, hidden):
+def test_mlp_forward_jacobian_matches_autograd(activation, hidden, periodic):
     torch.manual_seed(0)
-    net = C.MLP(3, 4, hidden, activation).double()
+    net = C.MLP(3, 4, hidden, activation, periodic=periodic).double()
     x = _rand(2, 5, 3)
     y, J = net.forward_jacobian(x)
     torch.testing.assert_close(y, net(x), rtol=0, atol=0)
@@ -56,11 +61,12 @@ def test_mlp_forward_jacobian_matches_autograd(activation, hidden):
     torch.testing.assert_close(J0, J[0, 0], rtol=0, atol=1e-15)
 
 
+@pytest.mark.parametrize("periodic", PERIODIC)
 @pytest.mark.parametrize("activation", ACTIVATIONS)
 @pytest.mark.parametrize("hidden", [(), (7,), (16, 8, 5)])
-def test_mlp_forward_gradient_and_transposed_jacobian(activation, hidden):
+def test_mlp_forward_gradient_and_transposed_jacobian(activation, hidden, periodic):
     torch.manual_seed(1)
-    net = C.MLP(3, 1, hidden, activation).double()
+    net = C.MLP(3, 1, hidden, activation, periodic=periodic).double()
     x = _rand(4, 2, 3).requires_grad_(True)
     y, g = net.forward_gradient(x)
     torch.testing.assert_close(y, net(x), rtol=0, atol=0)
@@ -71,6 +77,46 @@ def test_mlp_forward_gradient_and_transposed_jacobian(activation, hidden):
     torch.testing.assert_close(Jt.squeeze(-1), ref, rtol=1e-12, atol=1e-14)
     with pytest.raises(ValueError, match="scalar network"):
         C.MLP(3, 2, hidden, activation).forward_gradient(x.float())
+
+
+def test_periodic_mlp_is_2pi_periodic_and_smooth_in_its_angles_only():
+    torch.manual_seed(2)
+    net = C.MLP(3, 2, (16, 16), periodic=(True, False, True)).double()
+    assert net.layers[0].in_features == 5  # x1, cos/sin of x0 and x2
+    x = _rand(6, 3, scale=3.0)
+    shift = torch.tensor([2 * math.pi, 0.0, -4 * math.pi], dtype=D)
+    torch.testing.assert_close(net(x + shift), net(x), rtol=0, atol=1e-12)
+    y, J = net.forward_jacobian(x + shift)
+    torch.testing.assert_close(J, net.forward_jacobian(x)[1], rtol=0, atol=1e-12)
+    # not periodic in the linear input
+    assert (net(x + torch.tensor([0.0, 2 * math.pi, 0.0], dtype=D)) - net(x)).abs().max() > 1e-3
+    # continuous across +-pi (wrapping the input would jump there)
+    xa = torch.tensor([math.pi - 1e-7, 0.3, 0.1], dtype=D)
+    xb = torch.tensor([-math.pi + 1e-7, 0.3, 0.1], dtype=D)
+    assert (net(xa) - net(xb)).abs().max() < 1e-5
+    with pytest.raises(ValueError, match="periodic mask has 2 entries"):
+        C.MLP(3, 2, periodic=(True, False))
+
+
+def test_periodic_components_gradcheck_and_coriolis():
+    torch.manual_seed(3)
+    per = (True, False, True)
+    mass = C.CholeskyMassMatrixNet(3, (16, 16), periodic=per, diag_init=2.0).double()
+    q, v = _rand(2, 3, 3, seed=4, scale=4.0), _rand(2, 3, 3, seed=5)
+    ref = C.coriolis_force_autograd(mass.mass_matrix, q, v, create_graph=False)
+    torch.testing.assert_close(mass.coriolis_force(q, v), ref, rtol=1e-11, atol=1e-12)
+    pot = C.PotentialNet(3, (8,), periodic=per).double()
+    qg = q.clone().requires_grad_(True)
+    (g_ref,) = torch.autograd.grad(pot.potential(qg).sum(), qg)
+    torch.testing.assert_close(pot.gradient(q), g_ref, rtol=1e-12, atol=1e-14)
+    x = _rand(3, seed=6).requires_grad_(True)
+    vv = _rand(3, seed=7).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda a, b: mass.coriolis_force(a, b), (x, vv))
+    assert torch.autograd.gradcheck(pot.gradient, (x,))
+    diss = C.DissipationNet(3, (8,), periodic=per).double()
+    assert diss.net.periodic == (True, False, True, False, False, False)
+    with pytest.raises(ValueError, match="nq=3 coordinates"):
+        C.InputMatrixNet(3, 1, periodic=(True,))
 
 
 def test_mlp_zero_last_starts_at_zero():

@@ -69,6 +69,9 @@ MASS = {
     "cholesky_net_nq2_sigmoid": lambda: C.CholeskyMassMatrixNet(2, (16,), "sigmoid").double(),
     "cholesky_net_nq2_relu": lambda: C.CholeskyMassMatrixNet(2, (16, 16), "relu").double(),
     "cholesky_net_psd": lambda: C.CholeskyMassMatrixNet(3, psd=True).double(),
+    "cholesky_net_periodic": lambda: C.CholeskyMassMatrixNet(
+        3, (16,), periodic=(True, False, True), diag_init=3.0
+    ).double(),
     **{f"pinocchio_{s}": (lambda s=s: C.PinocchioMassMatrix(_robot(s))) for s in ALL_SYSTEMS},
     "constant_fixed": lambda: C.ConstantMassMatrix([[2.0, 0.3], [0.3, 1.0]]),
     "constant_learnable": lambda: C.ConstantMassMatrix([[2.0, 0.3], [0.3, 1.0]], learnable=True),
@@ -89,6 +92,7 @@ if InertialParameters is not None:
 POTENTIAL = {
     "net_tanh": lambda: C.PotentialNet(2).double(),
     "net_softplus_nq3": lambda: C.PotentialNet(3, (16, 16), "softplus").double(),
+    "net_periodic": lambda: C.PotentialNet(2, (16,), periodic=(True, False)).double(),
     **{f"pinocchio_{s}": (lambda s=s: C.PinocchioPotential(_robot(s))) for s in ALL_SYSTEMS},
     "zero": lambda: C.ZeroPotential(2),
     "sum_pinocchio_net": lambda: C.PotentialSum(
@@ -105,6 +109,7 @@ if InertialParameters is not None:
 INPUT = {
     "net": lambda: C.InputMatrixNet(2, 1).double(),
     "net_nq3_nu2": lambda: C.InputMatrixNet(3, 2, (16,), "softplus").double(),
+    "net_periodic": lambda: C.InputMatrixNet(2, 1, (16,), periodic=(True, True)).double(),
     "selection": lambda: C.SelectionInputMatrix(3, [0, 2]),
     "selection_cartpole": lambda: _system("cartpole").selection_matrix(),
     "constant_fixed": lambda: C.ConstantInputMatrix([[1.0], [0.5]]),
@@ -117,6 +122,7 @@ INPUT = {
 DISSIPATION = {
     "net": lambda: C.DissipationNet(2).double(),
     "net_zero_init": lambda: C.DissipationNet(2, zero_init=True).double(),
+    "net_periodic": lambda: C.DissipationNet(2, (16,), periodic=(False, True)).double(),
     "friction_fixed": lambda: C.JointFriction([0.5, 0.1], [0.2, 0.05]),
     "friction_learnable": lambda: C.JointFriction([0.5, 0.1], [0.2, 0.05], learnable=True),
     "friction_from_urdf": lambda: C.JointFriction.from_robot(_system("furuta", "friction").robot),
@@ -132,6 +138,7 @@ DISSIPATION = {
 FORCE = {
     "force_net": lambda: C.ForceNet(2, 1).double(),
     "force_net_nu2": lambda: C.ForceNet(3, 2, (16,), "softplus").double(),
+    "force_net_periodic": lambda: C.ForceNet(2, 1, (16,), periodic=(True, False)).double(),
     "control_affine_nets": lambda: C.ControlAffineForce(
         C.InputMatrixNet(2, 1, (16,)), C.DissipationNet(2, (16,))
     ).double(),
@@ -163,6 +170,15 @@ MODELS = {
         for k in hs.MODEL_KINDS
     },
     "kind_smmc_double_cartpole": lambda: build_model("smmc", _system("double_cartpole")),
+    **{
+        f"kind_{k}_periodic_furuta": (
+            lambda k=k: build_model(k, _system("furuta", "friction"), periodic=True)
+        )
+        for k in ("smmc", "smm", "bbnn", "prior")
+    },
+    "urdf_periodic_learned_mass_cartpole": lambda: from_urdf(
+        _system("cartpole"), mass="learned", hidden=(16,), periodic=True
+    ),
     "kind_prior_friction_furuta": lambda: build_model(
         "prior_friction", _system("furuta", "friction")
     ),

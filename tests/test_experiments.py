@@ -176,3 +176,24 @@ def test_swingup_loads_trained_weights_and_rejects_bad_ones(tmp_path):
         load_trained_model("smmc", sys_, tmp_path / "junk.pt")
     with pytest.raises(CheckpointError, match="checkpoint"):
         run_swingup("cartpole", "smmc", None, grid="tiny")
+
+
+def test_saved_weights_rebuild_the_periodic_architecture(tmp_path):
+    from hybridsmm.data import paper_test_set
+    from hybridsmm.exceptions import CheckpointError
+    from hybridsmm.experiments.generalization import run_generalization
+    from hybridsmm.metrics import test_mse
+
+    w = tmp_path / "p.pt"
+    res = run_generalization(
+        "furuta", "smmc", 64, 0, 1, n_test=64, progress=False, model_out=w, periodic=True
+    )
+    assert res["config"]["periodic"] is True
+    sys_ = load("furuta")
+    net = load_trained_model("smmc", sys_, w)
+    assert net.mass.net.periodic == (True, True)  # cos/sin features, rebuilt from the file
+    # the loaded model predicts what the trained one was scored with
+    test = paper_test_set(sys_, n=64)
+    assert test_mse(net, test) == pytest.approx(res["metrics"]["test_mse"], rel=1e-12)
+    with pytest.raises(CheckpointError, match="not 'bbnn'"):
+        load_trained_model("bbnn", sys_, w)

@@ -32,6 +32,24 @@ def _act(name: str, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return h, (z > 0).to(z.dtype)
 
 
+def periodic_inputs(periodic: Sequence[bool] | None, nq: int, extra: int = 0) -> list[bool] | None:
+    """An MLP ``periodic`` mask for inputs ``[q (nq), extra non-angular inputs]`` from a
+    ``(nq,)`` mask over the coordinates (``None`` stays ``None``).
+
+    Raises:
+        ShapeError: if the mask does not have ``nq`` entries.
+    """
+    if periodic is None:
+        return None
+    mask = [bool(p) for p in periodic]
+    if len(mask) != nq:
+        raise ShapeError(
+            f"periodic mask has {len(mask)} entries for nq={nq} coordinates; pass one bool "
+            "per coordinate (True for angles), e.g. system.angle_mask"
+        )
+    return mask + [False] * extra
+
+
 class MLP(nn.Module):
     """Fully connected network ``in_features -> hidden... -> out_features``.
 
@@ -42,6 +60,11 @@ class MLP(nn.Module):
         activation: one of ``"tanh"`` (default, as in the paper), ``"softplus"``,
             ``"sigmoid"``, ``"relu"``.
         zero_last: initialise the last layer to zero (for residual terms that start at 0).
+        periodic: optional ``(in_features,)`` mask of inputs that are angles [rad]; each is
+            fed to the first layer as :math:`(\\cos x_i, \\sin x_i)`, so the network is
+            :math:`2\\pi`-periodic in it (smooth across :math:`\\pm\\pi`, unlike wrapping).
+            The Jacobian and gradient methods return derivatives with respect to ``x``
+            itself (the embedding's chain rule included).
     """
 
     def __init__(
@@ -51,13 +74,27 @@ class MLP(nn.Module):
         hidden: Sequence[int] = (32, 32, 32),
         activation: str = "tanh",
         zero_last: bool = False,
+        periodic: Sequence[bool] | None = None,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
             raise UnknownNameError(
                 f"unknown activation {activation!r}; valid ones: {list(ACTIVATIONS)}"
             )
-        widths = [in_features, *hidden, out_features]
+        mask = [False] * in_features if periodic is None else [bool(p) for p in periodic]
+        if len(mask) != in_features:
+            raise ShapeError(
+                f"periodic mask has {len(mask)} entries for {in_features} inputs; pass one "
+                "bool per input"
+            )
+        self.periodic = tuple(mask)
+        n_per = sum(mask)
+        # features: [non-periodic inputs, cos(periodic), sin(periodic)]
+        lin = [i for i, m in enumerate(mask) if not m]
+        per = [i for i, m in enumerate(mask) if m]
+        self.register_buffer("_lin_idx", torch.tensor(lin, dtype=torch.long), persistent=False)
+        self.register_buffer("_per_idx", torch.tensor(per, dtype=torch.long), persistent=False)
+        widths = [in_features + n_per, *hidden, out_features]
         self.layers = nn.ModuleList(
             nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:], strict=True)
         )
@@ -67,9 +104,46 @@ class MLP(nn.Module):
             nn.init.zeros_(self.layers[-1].weight)
             nn.init.zeros_(self.layers[-1].bias)
 
+    def _embed(self, x: torch.Tensor) -> torch.Tensor:
+        """First-layer features ``(..., in + n_periodic)`` of inputs ``x (..., in)``."""
+        if not self._per_idx.numel():
+            return x
+        xp = x[..., self._per_idx]
+        return torch.cat([x[..., self._lin_idx], torch.cos(xp), torch.sin(xp)], -1)
+
+    def _first_layer_t(self, x: torch.Tensor, W: torch.Tensor) -> torch.Tensor:
+        r""":math:`(\partial \phi/\partial x)^\top W^\top`, ``(..., in, out)``, for the first
+        layer's weight ``W (out, features)``."""
+        if not self._per_idx.numel():
+            return W.T
+        nl = self._lin_idx.numel()
+        n_per = self._per_idx.numel()
+        xp = x[..., self._per_idx].unsqueeze(-1)  # (..., p, 1)
+        Wc, Ws = W.T[nl : nl + n_per], W.T[nl + n_per :]  # (p, out)
+        rows_per = -torch.sin(xp) * Wc + torch.cos(xp) * Ws  # (..., p, out)
+        out = rows_per.new_zeros(*x.shape[:-1], self.in_features, W.shape[0])
+        out[..., self._per_idx, :] = rows_per
+        if nl:
+            out[..., self._lin_idx, :] = W.T[:nl].expand(*x.shape[:-1], nl, W.shape[0])
+        return out
+
+    def _gradient_to_input(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
+        """Chain a feature gradient ``g (..., features)`` back to ``x (..., in)``."""
+        if not self._per_idx.numel():
+            return g
+        nl, n_per = self._lin_idx.numel(), self._per_idx.numel()
+        xp = x[..., self._per_idx]
+        g = g.expand(*x.shape[:-1], g.shape[-1])
+        gp = -torch.sin(xp) * g[..., nl : nl + n_per] + torch.cos(xp) * g[..., nl + n_per :]
+        out = g.new_zeros(*x.shape[:-1], self.in_features)
+        out[..., self._per_idx] = gp
+        if nl:
+            out[..., self._lin_idx] = g[..., :nl]
+        return out
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(..., in_features) -> (..., out_features)``."""
-        h = x
+        h = self._embed(x)
         for layer in self.layers[:-1]:
             h, _ = _act(self.activation, layer(h))
         return self.layers[-1](h)
@@ -94,16 +168,17 @@ class MLP(nn.Module):
         Returns:
             ``y (..., out)`` and ``Jᵀ (..., in, out)``.
         """
-        h = x
-        Jt = None  # None stands for the identity
+        h = self._embed(x)
+        Jt = None  # None: not started (the first layer applies the embedding's Jacobian)
         for layer in self.layers[:-1]:
             h, dh = _act(self.activation, layer(h))
-            WJ = layer.weight.T if Jt is None else Jt @ layer.weight.T
+            WJ = self._first_layer_t(x, layer.weight) if Jt is None else Jt @ layer.weight.T
             Jt = WJ * dh.unsqueeze(-2)
         last = self.layers[-1]
         y = last(h)
         if Jt is None:
-            Jt = last.weight.T.expand(*x.shape[:-1], self.in_features, self.out_features)
+            Jt = self._first_layer_t(x, last.weight)
+            Jt = Jt.expand(*x.shape[:-1], self.in_features, self.out_features)
         else:
             Jt = Jt @ last.weight.T
         return y, Jt
@@ -124,7 +199,7 @@ class MLP(nn.Module):
                 f"forward_gradient needs a scalar network, out_features={self.out_features}; "
                 "use forward_jacobian"
             )
-        h, slopes = x, []
+        h, slopes = self._embed(x), []
         for layer in self.layers[:-1]:
             h, dh = _act(self.activation, layer(h))
             slopes.append(dh)
@@ -134,5 +209,5 @@ class MLP(nn.Module):
         for layer, dh in zip(reversed(self.layers[:-1]), reversed(slopes), strict=True):
             g = (g * dh) @ layer.weight
         if not slopes:
-            g = g.expand(*x.shape[:-1], self.in_features)
-        return y, g
+            g = g.expand(*x.shape[:-1], g.shape[-1])
+        return y, self._gradient_to_input(x, g)

@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from ..exceptions import NonFiniteError, ShapeError
-from ._mlp import MLP
+from ._mlp import MLP, periodic_inputs
 
 __all__ = ["Dissipation", "DissipationNet", "JointFriction", "ZeroDissipation", "DissipationSum"]
 
@@ -37,6 +37,9 @@ class DissipationNet(Dissipation):
 
     Args:
         zero_init: start from :math:`\\tilde F = 0` (for a residual on a known term).
+        periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
+            as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
+            in the paper).
     """
 
     def __init__(
@@ -45,10 +48,18 @@ class DissipationNet(Dissipation):
         hidden: Sequence[int] = (32, 32, 32),
         activation: str = "tanh",
         zero_init: bool = False,
+        periodic: Sequence[bool] | None = None,
     ):
         super().__init__()
         self.nq = nq
-        self.net = MLP(2 * nq, nq, hidden, activation, zero_last=zero_init)
+        self.net = MLP(
+            2 * nq,
+            nq,
+            hidden,
+            activation,
+            zero_last=zero_init,
+            periodic=periodic_inputs(periodic, nq, extra=nq),
+        )
 
     def force(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         q, v = torch.broadcast_tensors(q, v)

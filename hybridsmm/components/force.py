@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from ..exceptions import ShapeError
-from ._mlp import MLP
+from ._mlp import MLP, periodic_inputs
 from .dissipation import Dissipation
 from .input_matrix import InputMatrix
 
@@ -33,14 +33,29 @@ class GeneralizedForce(nn.Module, ABC):
 
 
 class ForceNet(GeneralizedForce):
-    r"""Neural :math:`F(q, \dot q, u) = \mathrm{MLP}([q, \dot q, u])` (paper widths ``(32,)*3``)."""
+    r"""Neural :math:`F(q, \dot q, u) = \mathrm{MLP}([q, \dot q, u])` (paper widths ``(32,)*3``).
+
+    Args:
+        nq: coordinates; nu: inputs.
+        hidden: hidden widths; activation: MLP activation.
+        periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
+            as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
+            in the paper).
+    """
 
     def __init__(
-        self, nq: int, nu: int, hidden: Sequence[int] = (32, 32, 32), activation: str = "tanh"
+        self,
+        nq: int,
+        nu: int,
+        hidden: Sequence[int] = (32, 32, 32),
+        activation: str = "tanh",
+        periodic: Sequence[bool] | None = None,
     ):
         super().__init__()
         self.nq, self.nu = nq, nu
-        self.net = MLP(2 * nq + nu, nq, hidden, activation)
+        self.net = MLP(
+            2 * nq + nu, nq, hidden, activation, periodic=periodic_inputs(periodic, nq, nq + nu)
+        )
 
     def force(self, q, v, u):
         batch = torch.broadcast_shapes(q.shape[:-1], v.shape[:-1], u.shape[:-1])

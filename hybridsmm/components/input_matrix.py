@@ -13,7 +13,7 @@ import torch
 from torch import nn
 
 from ..exceptions import ShapeError
-from ._mlp import MLP
+from ._mlp import MLP, periodic_inputs
 
 __all__ = [
     "InputMatrix",
@@ -48,14 +48,27 @@ class InputMatrix(nn.Module, ABC):
 
 
 class InputMatrixNet(InputMatrix):
-    """Neural ``B(q)``: an MLP on ``q`` reshaped to ``(nq, nu)`` (paper widths ``(32,)*3``)."""
+    """Neural ``B(q)``: an MLP on ``q`` reshaped to ``(nq, nu)`` (paper widths ``(32,)*3``).
+
+    Args:
+        nq: coordinates; nu: inputs.
+        hidden: hidden widths; activation: MLP activation.
+        periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
+            as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
+            in the paper).
+    """
 
     def __init__(
-        self, nq: int, nu: int, hidden: Sequence[int] = (32, 32, 32), activation: str = "tanh"
+        self,
+        nq: int,
+        nu: int,
+        hidden: Sequence[int] = (32, 32, 32),
+        activation: str = "tanh",
+        periodic: Sequence[bool] | None = None,
     ):
         super().__init__()
         self.nq, self.nu = nq, nu
-        self.net = MLP(nq, nq * nu, hidden, activation)
+        self.net = MLP(nq, nq * nu, hidden, activation, periodic=periodic_inputs(periodic, nq))
 
     def input_matrix(self, q: torch.Tensor) -> torch.Tensor:
         return self.net(q).reshape(*q.shape[:-1], self.nq, self.nu)

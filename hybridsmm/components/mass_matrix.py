@@ -22,7 +22,7 @@ from torch import nn
 
 from ..exceptions import NotPositiveDefiniteError, ShapeError
 from ..pinocchio_bridge import PinocchioRobot
-from ._mlp import MLP
+from ._mlp import MLP, periodic_inputs
 
 __all__ = [
     "MassMatrix",
@@ -163,6 +163,9 @@ class CholeskyMassMatrixNet(MassMatrix):
             large, nearly constant :math:`M` makes the initial random forces act weakly and
             :math:`M(q)` vary slowly: on Furuta (N = 1024) it cut the SMM-C test error about 3×
             at 500 epochs. Not allowed with ``psd=True``.
+        periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
+            as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
+            in the paper).
     """
 
     def __init__(
@@ -173,6 +176,7 @@ class CholeskyMassMatrixNet(MassMatrix):
         eps: float = 1e-3,
         psd: bool = False,
         diag_init: float | None = None,
+        periodic: Sequence[bool] | None = None,
     ):
         super().__init__()
         if diag_init is not None and (psd or not diag_init > 0 or not math.isfinite(diag_init)):
@@ -182,7 +186,7 @@ class CholeskyMassMatrixNet(MassMatrix):
             )
         self.nq = nq
         ntri = nq * (nq + 1) // 2
-        self.net = MLP(nq, ntri, hidden, activation)
+        self.net = MLP(nq, ntri, hidden, activation, periodic=periodic_inputs(periodic, nq))
         self.eps = 0.0 if psd else float(eps)
         self.psd = psd
         if psd:  # softplus(-10) ≈ 4.5e-5: the residual starts near zero

@@ -15,7 +15,7 @@ from torch import nn
 
 from ..exceptions import ShapeError
 from ..pinocchio_bridge import PinocchioRobot
-from ._mlp import MLP
+from ._mlp import MLP, periodic_inputs
 
 __all__ = ["Potential", "PotentialNet", "PinocchioPotential", "ZeroPotential", "PotentialSum"]
 
@@ -55,12 +55,21 @@ class PotentialNet(Potential):
         nq: number of coordinates.
         hidden: hidden widths (paper: ``(32, 32, 32)``).
         activation: MLP activation.
+        periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
+            as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
+            in the paper).
     """
 
-    def __init__(self, nq: int, hidden: Sequence[int] = (32, 32, 32), activation: str = "tanh"):
+    def __init__(
+        self,
+        nq: int,
+        hidden: Sequence[int] = (32, 32, 32),
+        activation: str = "tanh",
+        periodic: Sequence[bool] | None = None,
+    ):
         super().__init__()
         self.nq = nq
-        self.net = MLP(nq, 1, hidden, activation)
+        self.net = MLP(nq, 1, hidden, activation, periodic=periodic_inputs(periodic, nq))
 
     def potential(self, q: torch.Tensor) -> torch.Tensor:
         return self.net(q).squeeze(-1)

@@ -67,6 +67,7 @@ def run_generalization(
     progress: bool | None = None,
     keep_history: bool = True,
     model_out: str | os.PathLike | None = None,
+    periodic: bool = False,
     **config: Any,
 ) -> dict:
     """Train one model and evaluate it on the paper's test set.
@@ -86,6 +87,8 @@ def run_generalization(
         keep_history: include per-epoch losses in the result.
         model_out: if given, save the trained model's ``state_dict`` there (atomically;
             load it with :func:`hybridsmm.experiments.swingup.load_trained_model`).
+        periodic: networks see angles as ``(cos q, sin q)`` (see
+            :func:`hybridsmm.builders.smmc`; the paper: raw angles).
         **config: further :class:`~hybridsmm.training.TrainingConfig` fields.
 
     Returns:
@@ -99,11 +102,11 @@ def run_generalization(
     test = paper_test_set(sys_, n_test)
     t_data = time.perf_counter() - t0
     torch.manual_seed(seed)
-    net = build_model(model, sys_, hidden=hidden)
+    net = build_model(model, sys_, hidden=hidden, periodic=periodic)
     cfg = TrainingConfig(epochs=epochs, patience=patience, seed=seed, progress=progress, **config)
     res = Trainer(net, cfg).fit(train, val)
     if model_out is not None:
-        _save_weights(net, model_out)
+        _save_weights(net, model_out, {"kind": model, "periodic": bool(periodic)})
     t1 = time.perf_counter()
     metrics = evaluate_model(net, test)
     t_eval = time.perf_counter() - t1
@@ -131,6 +134,7 @@ def run_generalization(
             "epochs": int(epochs),
             "patience": patience,
             "hidden": list(hidden) if hidden is not None else None,
+            "periodic": bool(periodic),
             "training": cfg.to_dict(),
         },
         "metrics": {"test_mse": metrics["mse"], **metrics},
@@ -147,11 +151,12 @@ def run_generalization(
     }
 
 
-def _save_weights(net: torch.nn.Module, path: str | os.PathLike) -> Path:
+def _save_weights(net: torch.nn.Module, path: str | os.PathLike, build: dict) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    torch.save({"model_state": net.state_dict()}, tmp)
+    # ``build``: how to rebuild the architecture (plain types only: weights_only loading)
+    torch.save({"model_state": net.state_dict(), "build": dict(build)}, tmp)
     os.replace(tmp, path)
     return path
 
@@ -294,6 +299,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--save-model", type=Path, default=None, help="save the trained weights here")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument(
+        "--periodic",
+        action="store_true",
+        help="networks see angles as (cos q, sin q) (the paper: raw angles)",
+    )
+    p.add_argument(
         "--plot",
         nargs="+",
         type=Path,
@@ -325,6 +335,7 @@ def run_cli(args: argparse.Namespace) -> int:
         batch_size=args.batch_size,
         progress=False if args.no_progress else None,
         model_out=args.save_model,
+        periodic=args.periodic,
     )
     m = res["metrics"]
     print(

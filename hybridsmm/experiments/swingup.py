@@ -72,7 +72,9 @@ def model_weights_path(
 def load_trained_model(kind: str, system, path: str | os.PathLike):
     """Build a model of ``kind`` for ``system`` and load weights saved by the experiments.
 
-    Loading uses ``torch.load(weights_only=True)``: no code runs on load.
+    Loading uses ``torch.load(weights_only=True)``: no code runs on load. The architecture
+    options saved with the weights (``periodic``) are applied; files without them are the
+    default architecture.
 
     Raises:
         CheckpointError: missing, corrupt, or not matching the model.
@@ -80,11 +82,19 @@ def load_trained_model(kind: str, system, path: str | os.PathLike):
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"model weights {path} not found; train the model first")
-    model = build_model(kind, system)
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:
         raise CheckpointError(f"cannot read model weights {path}: {err}") from err
+    build = blob.get("build", {}) if isinstance(blob, dict) else {}
+    if not isinstance(build, dict):
+        raise CheckpointError(f"weights in {path} have a malformed 'build' entry: {build!r}")
+    if build.get("kind", kind) != kind:
+        raise CheckpointError(
+            f"weights in {path} are of a {build['kind']!r} model, not {kind!r}; pass "
+            f"--model {build['kind']}"
+        )
+    model = build_model(kind, system, periodic=bool(build.get("periodic", False)))
     state = blob.get("model", blob) if isinstance(blob, dict) else blob
     if isinstance(state, dict) and "model_state" in state:
         state = state["model_state"]
@@ -270,10 +280,13 @@ def run_cell(
     n_test: int | None = 4096,
     grid: str = "paper",
     method: str = "rk4_shooting",
+    periodic: bool = False,
     **kwargs: Any,
 ) -> dict:
     """Sweep cell: swing-up with a model trained by the generalization cell of the same
-    ``(system, model, n_train, seed)`` (trained here first if its weights are missing)."""
+    ``(system, model, n_train, seed)`` (trained here first if its weights are missing;
+    ``periodic`` is then the architecture option of
+    :func:`~hybridsmm.experiments.generalization.run_generalization`)."""
     from .generalization import run_generalization
 
     checkpoint = None
@@ -291,6 +304,7 @@ def run_cell(
                 keep_history=False,
                 progress=False,
                 model_out=str(checkpoint),
+                periodic=periodic,
             )
     res = run_swingup(
         system,
