@@ -364,3 +364,18 @@ def test_custom_autograd_function_model():
     H, H_ref = nlp.element_hessians(z, y), ref.element_hessians(z, y)
     assert nlp._hessian_fd and not ref._hessian_fd
     np.testing.assert_allclose(H, H_ref, atol=1e-6 * np.abs(H_ref).max())
+
+
+def test_capped_nonconvex_qps_fall_back_to_the_projected_hessian():
+    # with a budget of one ProxQP iteration every QP on the exact Hessian fails and is
+    # re-solved with PSD-projected blocks: each step is still taken and feasibility
+    # improves (projected curvature is no Newton step, so convergence itself is slower)
+    res = solve_trajectory(
+        _cartpole_problem(),
+        method="hermite_simpson",
+        options=SQPOptions(qp_nonconvex_iterations=1, max_iterations=6),
+    )
+    assert res.status is SQPStatus.MAX_ITERATIONS
+    assert [r.hessian_modification for r in res.history] == ["projection"] * 6
+    assert all(r.alpha > 0 for r in res.history)
+    assert res.max_defect() < 1e-2 * res.history[0].max_defect

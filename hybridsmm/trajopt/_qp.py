@@ -179,6 +179,7 @@ class SubproblemQP:
                 self._band + self._K._indices - np.repeat(np.arange(n), np.diff(self._K._indptr))
             )
         self._qp: dict[bool, object] = {False: None, True: None}
+        self._max_iter = options.qp_max_iterations
         self._last: dict | None = None
 
     def assemble(
@@ -250,9 +251,19 @@ class SubproblemQP:
         return float(2.0 * x @ (Hu @ x) - x @ (Hu.diagonal() * x))
 
     def solve(
-        self, g: np.ndarray, c: np.ndarray, z: np.ndarray, penalty: float, elastic: bool
+        self,
+        g: np.ndarray,
+        c: np.ndarray,
+        z: np.ndarray,
+        penalty: float,
+        elastic: bool,
+        max_iterations: int | None = None,
     ) -> QPStep:
-        """Solve the plain or elastic QP at ``z`` with gradient ``g`` and constraints ``c``."""
+        """Solve the plain or elastic QP at ``z`` with gradient ``g`` and constraints ``c``
+        (at most ``max_iterations`` ProxQP iterations, default ``qp_max_iterations``)."""
+        self._max_iter = min(
+            self.options.qp_max_iterations, max_iterations or self.options.qp_max_iterations
+        )
         me, nlp, nc = self.me, self._nlp, self._src.size
         lo = nlp.lower[self.bounded] - z[self.bounded]
         hi = nlp.upper[self.bounded] - z[self.bounded]
@@ -308,6 +319,7 @@ class SubproblemQP:
                 )
             else:
                 qp.update(b=b)
+            qp.settings.max_iter = qp.settings.max_iter_in = self._max_iter
             qp.solve()
             qp.settings.initial_guess = (
                 proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT

@@ -204,6 +204,10 @@ class SQPOptions:
         qp_mu_eq: ProxQP's initial equality proximal parameter ``default_mu_eq`` (its
             default 1e-3 cost 2-4x more ProxQP iterations on collocation QPs than 1e-7).
         qp_cold_retry: re-solve a failed warm-started QP from a cold start.
+        qp_nonconvex_iterations: ProxQP iteration cap for a QP whose exact (or shifted)
+            Hessian is not known to be convex on its whole feasible set; past it the QP is
+            re-solved with PSD-projected blocks. On the cartpole swing-up one such QP ran
+            538 iterations (166 ms, 70 % of the solve) to fail; with 20 it fails in 29 ms.
         raise_on_failure: raise :class:`~hybridsmm.exceptions.SolverError` unless converged.
     """
 
@@ -225,6 +229,7 @@ class SQPOptions:
     qp_max_iterations: int = 200
     qp_mu_eq: float = 1e-7
     qp_cold_retry: bool = False
+    qp_nonconvex_iterations: int = 20
     raise_on_failure: bool = False
 
     def __post_init__(self) -> None:

@@ -294,7 +294,11 @@ class _SQP:
         how = self._convexify(J, Je, blocks)
         good = None  # last solved elastic step, kept if stiffening the QP breaks it
         while True:
-            step = qp.solve(g, c, self.z, self.penalty, self.elastic)
+            # a Hessian not known to be convex gets a short budget before it is convexified
+            cap = (
+                opts.qp_nonconvex_iterations if blocks is not None and how != "projection" else None
+            )
+            step = qp.solve(g, c, self.z, self.penalty, self.elastic, cap)
             if not step.ok and not step.infeasible and blocks is not None and how != "projection":
                 how = "projection"  # not an infeasibility: a numerically hard QP, convexify
                 qp.assemble(self.z, Je, psd_projection(blocks))
