@@ -50,6 +50,14 @@ def test_presets_expand_to_the_paper_grid():
     assert {c.params["model"] for c in quick.cells} == {"smmc", "bbnn", "true"}
     ids = [c.id for c in paper.cells]
     assert len(ids) == len(set(ids))
+    # the reduced Table 1: the paper's swing-up cells, with shorter training
+    reduced = sweep.load_study("table1_reduced")
+    rsw = [c for c in reduced.cells if c.kind == "swingup"]
+    key = lambda c: (c.params["system"], c.params["model"], c.params["seed"], c.params["n_train"])  # noqa: E731
+    assert sorted(map(key, rsw)) == sorted(map(key, sw))
+    assert {c.params.get("epochs") for c in rsw} == {None, 400, 100}
+    rgen = {key(c) for c in reduced.cells if c.kind == "generalization"}
+    assert rgen == {key(c) for c in rsw if c.params["model"] != "true"}  # each model once
 
 
 def test_bad_studies_raise(tmp_path):
@@ -61,6 +69,8 @@ def test_bad_studies_raise(tmp_path):
         sweep.load_study(_tiny(tmp_path, "[nonsense]\nx = 1\n"))
     with pytest.raises(DataError, match="lacks"):
         sweep.load_study(_tiny(tmp_path, "[generalization]\nsystems = ['cartpole']\n"))
+    with pytest.raises(DataError, match="no cells"):
+        sweep.load_study(_tiny(tmp_path, '[study]\nname = "empty"\n'))
     with pytest.raises(UnknownNameError, match="executor"):
         sweep.run_study(sweep.load_study(_tiny(tmp_path, TINY)), tmp_path / "r", executor="mpi")
 

@@ -76,7 +76,7 @@ _AXES = {
 _SINGULAR = {"systems": "system", "models": "model", "sizes": "n_train", "seeds": "seed"}
 _PRESET_DIR = Path(__file__).resolve().parent / "presets"
 #: bundled study presets (``hybridsmm sweep quick``)
-PRESETS = ("quick", "paper")
+PRESETS = ("quick", "paper", "table1_reduced")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,6 +158,10 @@ def load_study(source: str | os.PathLike) -> Study:
         # a section is a table, or an array of tables ([[swingup]]) for several grids
         for t in table if isinstance(table, list) else [table]:
             cells.extend(_expand(section, t))
+    if not cells:
+        raise DataError(
+            f"study file {path} defines no cells; add a [generalization] or [swingup] section"
+        )
     return Study(name, cells)
 
 
