@@ -53,7 +53,10 @@ def test_presets_expand_to_the_paper_grid():
     # the reduced Table 1: the paper's swing-up cells, with shorter training
     reduced = sweep.load_study("table1_reduced")
     rsw = [c for c in reduced.cells if c.kind == "swingup"]
-    key = lambda c: (c.params["system"], c.params["model"], c.params["seed"], c.params["n_train"])  # noqa: E731
+
+    def key(c):
+        return tuple(c.params[k] for k in ("system", "model", "seed", "n_train"))
+
     assert sorted(map(key, rsw)) == sorted(map(key, sw))
     assert {c.params.get("epochs") for c in rsw} == {None, 400, 100}
     rgen = {key(c) for c in reduced.cells if c.kind == "generalization"}
