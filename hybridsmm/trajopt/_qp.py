@@ -321,12 +321,15 @@ class SubproblemQP:
                 qp.update(b=b)
             qp.settings.max_iter = qp.settings.max_iter_in = self._max_iter
             qp.solve()
-            qp.settings.initial_guess = (
-                proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-            )
             res = qp.results
             ok = res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED and bool(
                 np.all(np.isfinite(res.x))
+            )
+            # warm-start the next QP from this solution; a failed solve is no start point
+            qp.settings.initial_guess = (
+                proxsuite.proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+                if ok
+                else proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
             )
             if ok or (not elastic and opts.elastic is ElasticMode.AUTO):
                 break  # on failure in AUTO mode the caller switches to the elastic QP
