@@ -153,7 +153,7 @@ def plot(rows: list[dict], sizes, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = plt.subplots(figsize=(8.4, 3.6))
     for key, name in MODELS.items():
         errs = [r["test_mse"] for r in rows if r["model"] == key]
         ax.plot(sizes, errs, "o-", label=f"({key}) {name}")
@@ -167,7 +167,7 @@ def plot(rows: list[dict], sizes, path: Path) -> Path:
     ax.set_xticks(sizes, [str(s) for s in sizes])
     ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -240,3 +240,20 @@ def test_multi_step_loss_on_trajectories(furuta):
     assert three.evaluate(traj) == pytest.approx(float(manual), rel=1e-12)
     res = Trainer(model, TrainingConfig(epochs=3, rollout_steps=3, progress=False)).fit(traj)
     assert res.epochs_run == 3
+
+
+def test_periodic_smmc_beats_bbnn_on_little_furuta_data():
+    # the flagship claim of examples/furuta_prior.py at 256 transitions, on a smaller budget:
+    # with (cos q, sin q) inputs the structured model generalises far better than the BBNN
+    from hybridsmm.metrics import test_mse
+
+    system = hs.systems.load("furuta", "friction")
+    train, val = data.train_val_split(data.sample_transitions(system, 256, seed=0))
+    test = data.paper_test_set(system, n=2048)
+    errs = {}
+    for kind in ("bbnn", "smmc"):
+        torch.manual_seed(0)
+        model = hs.build_model(kind, system, periodic=True)
+        Trainer(model, TrainingConfig(epochs=600, patience=None, progress=False)).fit(train, val)
+        errs[kind] = test_mse(model, test)
+    assert errs["smmc"] < 0.25 * errs["bbnn"], errs  # measured: 0.10 vs 1.28
