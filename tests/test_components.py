@@ -117,6 +117,13 @@ def test_periodic_components_gradcheck_and_coriolis():
     assert diss.net.periodic == (True, False, True, False, False, False)
     with pytest.raises(ValueError, match="nq=3 coordinates"):
         C.InputMatrixNet(3, 1, periodic=(True,))
+    with pytest.raises(ValueError, match="needs the angle_mask"):
+        hs.smmc(2, 1, periodic=True)
+    with pytest.raises(ValueError, match="angle_mask has 1 entries"):
+        hs.bbnn(2, 1, angle_mask=(True,), periodic=True)
+    # cart-pole: only the pole angle is embedded
+    net = hs.build_model("smmc", "cartpole", periodic=True)
+    assert net.mass.net.periodic == (False, True)
 
 
 def test_mlp_zero_last_starts_at_zero():
