@@ -185,8 +185,11 @@ class Trainer:
                 timings={"total_s": dt_s, "train_s": 0.0, "val_s": dt_s, "per_epoch_s": math.nan},
                 config=cfg.to_dict(),
             )
+        # foreach: one multi-tensor kernel per update op instead of a Python loop over the
+        # parameter tensors (PyTorch enables it by default only on CUDA); the SMM-C has ~4x
+        # the BBNN's tensors, so this matters for it most
         opt = torch.optim.AdamW(
-            params, lr=cfg.lr, weight_decay=cfg.weight_decay, amsgrad=cfg.amsgrad
+            params, lr=cfg.lr, weight_decay=cfg.weight_decay, amsgrad=cfg.amsgrad, foreach=True
         )
         gen = torch.Generator().manual_seed(cfg.seed)
         hist: dict[str, list[float]] = {
@@ -258,7 +261,7 @@ class Trainer:
                         continue
                     loss.backward()
                     if cfg.grad_clip is not None:
-                        norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+                        norm = torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip, foreach=True)
                         if not torch.isfinite(norm):
                             skipped += 1
                             continue
