@@ -149,6 +149,10 @@ def test_problem_validation_errors():
         solve_trajectory(p, method="dircol")
     with pytest.raises(UnknownNameError, match="gauss_newton"):
         SQPOptions(hessian="newton")
+    with pytest.raises(ValueError, match="penalty_multiplier_fraction"):
+        SQPOptions(penalty_multiplier_fraction=-1.0)
+    with pytest.raises(ValueError, match="qp_nonconvex_iterations"):
+        SQPOptions(qp_nonconvex_iterations=0)
 
 
 # -- derivatives -----------------------------------------------------------------------------
@@ -379,3 +383,16 @@ def test_capped_nonconvex_qps_fall_back_to_the_projected_hessian():
     assert [r.hessian_modification for r in res.history] == ["projection"] * 6
     assert all(r.alpha > 0 for r in res.history)
     assert res.max_defect() < 1e-2 * res.history[0].max_defect
+
+
+def test_penalty_multiplier_floor_holds_and_converges():
+    kappa = 0.1
+    res = solve_trajectory(
+        _cartpole_problem(),
+        method="hermite_simpson",
+        options=SQPOptions(penalty_multiplier_fraction=kappa),
+    )
+    assert res.status is SQPStatus.CONVERGED, res.message
+    assert res.kkt_residual <= 1e-6 and res.max_defect() <= 1e-8
+    # plain steps keep nu >= kappa |y| of the QP, which converges to the NLP's multipliers
+    assert res.history[-1].penalty >= kappa * np.max(np.abs(res.multipliers)) * (1 - 1e-3)

@@ -195,6 +195,13 @@ class SQPOptions:
             Furuta swing-up (cost ~0.2, ``|y| ~ 0.1``) the monotone ν = 10 accepted only
             steps of length ~1e-4 for 150 iterations, and even ν ≥ ``|y|`` stalled, while
             0.01 converges in ~20 iterations. Elastic steps keep ν monotone.
+        penalty_multiplier_fraction: κ; on plain-QP steps ν is kept at or above
+            κ·‖y‖∞ of the QP's multipliers (0: no such floor, the default). With no floor
+            ν can fall far below the multipliers and accept steps that raise the
+            infeasibility. Measured (true models, straight-line guess, iterations for
+            cartpole/furuta/acrobot RK4 shooting; Hermite–Simpson): κ = 0: 12/21/13;
+            15/21/12. κ = 0.01: 10/22/13; 8/26/32. κ = 0.1: 7/44/22; 8/54/94. No value wins
+            everywhere, so the default keeps the floor off.
         armijo: sufficient-decrease constant; backtrack: step shrink factor;
             min_step: smallest step length before ``LINE_SEARCH_FAILURE``.
         second_order_correction: try one SOC step when the full step is rejected.
@@ -220,6 +227,7 @@ class SQPOptions:
     penalty_max: float = 1e8
     penalty_growth: float = 10.0
     penalty_decrease: float = 0.01
+    penalty_multiplier_fraction: float = 0.0
     armijo: float = 1e-4
     backtrack: float = 0.5
     min_step: float = 1e-8
@@ -240,6 +248,13 @@ class SQPOptions:
                 raise ValueError(f"SQPOptions.{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.penalty_decrease <= 1:
             raise ValueError(f"need 0 < penalty_decrease <= 1, got {self.penalty_decrease}")
+        if not 0 <= self.penalty_multiplier_fraction < float("inf"):
+            raise ValueError(
+                "need a finite penalty_multiplier_fraction >= 0, got "
+                f"{self.penalty_multiplier_fraction}"
+            )
+        if self.qp_nonconvex_iterations < 1 or self.qp_max_iterations < 1:
+            raise ValueError("qp_nonconvex_iterations and qp_max_iterations must be >= 1")
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
             raise ValueError(
                 f"need 0 < backtrack < 1 and 0 < armijo < 0.5, got {self.backtrack}, {self.armijo}"

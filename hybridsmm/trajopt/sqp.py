@@ -318,7 +318,12 @@ class _SQP:
             c_lin_l1 = float(np.abs(c + J @ step.d).sum()) if step.ok else 0.0
             # plain steps: nu may fall towards what the step needs (SQPOptions.penalty_decrease)
             floor = self.penalty * (1.0 if self.elastic else opts.penalty_decrease)
-            nu = min(opts.penalty_max, max(floor, self._penalty_needed(g, c, step, c_lin_l1)))
+            nu = max(floor, self._penalty_needed(g, c, step, c_lin_l1))
+            if step.ok and opts.penalty_multiplier_fraction > 0:
+                # keep nu within a fraction of the multipliers (exactness needs nu > |y|)
+                y_max = float(np.max(np.abs(step.y), initial=0.0))
+                nu = max(nu, opts.penalty_multiplier_fraction * y_max)
+            nu = min(opts.penalty_max, nu)
             D = float(g @ step.d) + nu * (c_lin_l1 - float(np.abs(c).sum()))
             if not step.ok or D < 0.0:
                 break
