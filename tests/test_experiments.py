@@ -180,8 +180,11 @@ def test_swingup_loads_trained_weights_and_rejects_bad_ones(tmp_path):
         "cartpole", "bbnn", 64, 0, 1, n_test=64, hidden=(8,), progress=False, model_out=w
     )
     sys_ = load("cartpole")
+    assert load_trained_model("bbnn", sys_, w).net.layers[0].out_features == 8  # saved widths
+    old = tmp_path / "old.pt"  # a file without the architecture record: paper widths
+    torch.save({"model_state": torch.load(w, weights_only=True)["model_state"]}, old)
     with pytest.raises(CheckpointError, match="do not match"):
-        load_trained_model("bbnn", sys_, w)  # paper widths differ from the saved (8,)
+        load_trained_model("bbnn", sys_, old)
     with pytest.raises(CheckpointError, match="not found"):
         load_trained_model("smmc", sys_, tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
@@ -210,3 +213,19 @@ def test_saved_weights_rebuild_the_periodic_architecture(tmp_path):
     assert test_mse(net, test) == pytest.approx(res["metrics"]["test_mse"], rel=1e-12)
     with pytest.raises(CheckpointError, match="not 'bbnn'"):
         load_trained_model("bbnn", sys_, w)
+
+
+def test_periodic_models_are_kept_and_reported_apart(tmp_path):
+    from hybridsmm.experiments.report import generalization_table
+    from hybridsmm.experiments.swingup import model_weights_path
+
+    a = model_weights_path(tmp_path, "furuta", "smmc", 8192, 0)
+    b = model_weights_path(tmp_path, "furuta", "smmc", 8192, 0, periodic=True)
+    assert a != b
+    recs = [
+        {"cell": {"params": {"system": "furuta", "model": "smmc", "n_train": 256, **extra}},
+         "result": {"metrics": {"test_mse": mse}}}
+        for extra, mse in (({}, 2.0), ({"periodic": True}, 0.1))
+    ]  # fmt: skip
+    table = generalization_table(recs)["furuta"]
+    assert table["smmc"][256][0] == 2.0 and table["smmc+periodic"][256][0] == 0.1

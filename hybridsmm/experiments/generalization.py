@@ -106,7 +106,10 @@ def run_generalization(
     cfg = TrainingConfig(epochs=epochs, patience=patience, seed=seed, progress=progress, **config)
     res = Trainer(net, cfg).fit(train, val)
     if model_out is not None:
-        _save_weights(net, model_out, {"kind": model, "periodic": bool(periodic)})
+        build = {"kind": model, "periodic": bool(periodic)}
+        if hidden is not None:
+            build["hidden"] = [int(h) for h in hidden]
+        _save_weights(net, model_out, build)
     t1 = time.perf_counter()
     metrics = evaluate_model(net, test)
     t_eval = time.perf_counter() - t1
@@ -175,7 +178,9 @@ def run_cell(
     swing-up cells."""
     from .swingup import model_weights_path
 
-    out = model_weights_path(results_dir, system, model, n_train, seed)
+    out = model_weights_path(
+        results_dir, system, model, n_train, seed, kwargs.get("periodic", False)
+    )
     kwargs.setdefault("progress", False)
     return run_generalization(
         system, model, n_train, seed, epochs, keep_history=False, model_out=out, **kwargs
@@ -220,7 +225,8 @@ def _groups(results: Sequence[dict], metric: str) -> dict:
     g: dict = defaultdict(lambda: defaultdict(list))
     for r in results:
         c = r["config"]
-        g[(c["system"], c.get("variant", "paper"))][c["model"]].append(
+        label = f"{c['model']}+periodic" if c.get("periodic") else c["model"]
+        g[(c["system"], c.get("variant", "paper"))][label].append(
             (c["n_train"], r["metrics"][metric])
         )
     return g

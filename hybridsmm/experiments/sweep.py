@@ -160,7 +160,8 @@ def load_study(source: str | os.PathLike) -> Study:
             cells.extend(_expand(section, t))
     if not cells:
         raise DataError(
-            f"study file {path} defines no cells; add a [generalization] or [swingup] section"
+            f"study file {path} defines no cells: add a [generalization] or [swingup] "
+            "section, with at least one value on each axis"
         )
     return Study(name, cells)
 

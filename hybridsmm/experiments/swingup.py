@@ -63,10 +63,16 @@ GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
 
 
 def model_weights_path(
-    results_dir: str | os.PathLike, system: str, model: str, n_train: int, seed: int
+    results_dir: str | os.PathLike,
+    system: str,
+    model: str,
+    n_train: int,
+    seed: int,
+    periodic: bool = False,
 ) -> Path:
-    """Where the sweep keeps a trained model's weights."""
-    return Path(results_dir) / "models" / f"{system}_{model}_{int(n_train)}_{int(seed)}.pt"
+    """Where the sweep keeps a trained model's weights (periodic-input models apart)."""
+    kind = f"{model}_periodic" if periodic else model
+    return Path(results_dir) / "models" / f"{system}_{kind}_{int(n_train)}_{int(seed)}.pt"
 
 
 def load_trained_model(kind: str, system, path: str | os.PathLike):
@@ -94,7 +100,13 @@ def load_trained_model(kind: str, system, path: str | os.PathLike):
             f"weights in {path} are of a {build['kind']!r} model, not {kind!r}; pass "
             f"--model {build['kind']}"
         )
-    model = build_model(kind, system, periodic=bool(build.get("periodic", False)))
+    hidden = build.get("hidden")
+    model = build_model(
+        kind,
+        system,
+        hidden=tuple(hidden) if hidden else None,
+        periodic=bool(build.get("periodic", False)),
+    )
     state = blob.get("model", blob) if isinstance(blob, dict) else blob
     if isinstance(state, dict) and "model_state" in state:
         state = state["model_state"]
@@ -291,7 +303,7 @@ def run_cell(
 
     checkpoint = None
     if model != "true":
-        checkpoint = model_weights_path(results_dir, system, model, n_train, seed)
+        checkpoint = model_weights_path(results_dir, system, model, n_train, seed, periodic)
         if not checkpoint.is_file():
             _log.info("no weights at %s: training %s first", checkpoint, model)
             run_generalization(
@@ -317,7 +329,14 @@ def run_cell(
         keep_trajectories=False,
         **kwargs,
     )
-    res["config"].update({"seed": seed, "n_train": n_train})
+    res["config"].update({"seed": seed, "n_train": n_train, "periodic": bool(periodic)})
+    if checkpoint is not None:
+        built = torch.load(checkpoint, map_location="cpu", weights_only=True).get("build", {})
+        if bool(built.get("periodic", False)) != bool(periodic):
+            raise CheckpointError(
+                f"weights {checkpoint} have periodic={built.get('periodic', False)}, the cell "
+                f"asks for periodic={periodic}; remove the file to retrain"
+            )
     return res
 
 

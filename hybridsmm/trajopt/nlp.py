@@ -211,9 +211,11 @@ class SQPOptions:
         qp_mu_eq: ProxQP's initial equality proximal parameter ``default_mu_eq`` (its
             default 1e-3 cost 2-4x more ProxQP iterations on collocation QPs than 1e-7).
         qp_cold_retry: re-solve a failed warm-started QP from a cold start.
-        qp_nonconvex_iterations: ProxQP iteration cap for a QP whose exact (or shifted)
-            Hessian is not known to be convex on its whole feasible set; past it the QP is
-            re-solved with PSD-projected blocks. On the cartpole swing-up one such QP ran
+        qp_nonconvex_iterations: ProxQP outer-iteration cap (``max_iter`` and
+            ``max_iter_in``; the reported inner-iteration count can be higher) for a QP on the
+            exact or shifted Hessian, which is not known to be convex on its whole feasible
+            set; past it the QP is re-solved with PSD-projected blocks (BFGS and
+            Gauss–Newton QPs are convex and get ``qp_max_iterations``). On the cartpole swing-up one such QP ran
             538 iterations (166 ms, 70 % of the solve) to fail; with 20 it fails in 29 ms.
         raise_on_failure: raise :class:`~hybridsmm.exceptions.SolverError` unless converged.
     """

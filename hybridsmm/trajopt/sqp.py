@@ -295,9 +295,12 @@ class _SQP:
         good = None  # last solved elastic step, kept if stiffening the QP breaks it
         while True:
             # a Hessian not known to be convex gets a short budget before it is convexified
-            cap = (
-                opts.qp_nonconvex_iterations if blocks is not None and how != "projection" else None
+            capped = (
+                opts.hessian is HessianApproximation.EXACT
+                and blocks is not None
+                and how != "projection"
             )
+            cap = opts.qp_nonconvex_iterations if capped else None
             step = qp.solve(g, c, self.z, self.penalty, self.elastic, cap)
             if not step.ok and not step.infeasible and blocks is not None and how != "projection":
                 how = "projection"  # not an infeasibility: a numerically hard QP, convexify
@@ -319,7 +322,7 @@ class _SQP:
             # plain steps: nu may fall towards what the step needs (SQPOptions.penalty_decrease)
             floor = self.penalty * (1.0 if self.elastic else opts.penalty_decrease)
             nu = max(floor, self._penalty_needed(g, c, step, c_lin_l1))
-            if step.ok and opts.penalty_multiplier_fraction > 0:
+            if step.ok and not self.elastic and opts.penalty_multiplier_fraction > 0:
                 # keep nu within a fraction of the multipliers (exactness needs nu > |y|)
                 y_max = float(np.max(np.abs(step.y), initial=0.0))
                 nu = max(nu, opts.penalty_multiplier_fraction * y_max)
