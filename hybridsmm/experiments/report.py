@@ -119,6 +119,9 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
             acc[p.get("system", "?")][label]["J"].append(J)
         if final is not None:
             acc[p.get("system", "?")][label]["final"].append(final)
+        solver = rec.get("result", {}).get("solver", {})
+        if isinstance(solver, dict) and "success" in solver:
+            acc[p.get("system", "?")][label]["converged"].append(float(bool(solver["success"])))
     return {
         s: {m: {k: _stats(v) for k, v in d.items()} for m, d in models.items()}
         for s, models in acc.items()
@@ -182,6 +185,22 @@ def _table1_markdown(sw: dict) -> str:
         ours = [_fmt(sw.get(s, {}).get(c, {}).get("J")) for c in cols]
         paper = [_fmt(PAPER_TABLE1.get(s, {}).get(c)) for c in cols]
         lines.append(f"| {s} | " + " | ".join(ours) + " | " + " | ".join(paper) + " |")
+    # what the authors' code scored, and whether the planner converged on the model
+    lines += [
+        "",
+        "Final-state distance ‖x_T ⊖ x_g‖ (mean ± std) and SQP runs converged on the model:",
+        "",
+        "| system | " + " | ".join(cols) + " |",
+        "|---" * (1 + len(cols)) + "|",
+    ]
+    for s in sorted(sw):
+        cells = []
+        for c in cols:
+            d = sw[s].get(c, {})
+            conv = d.get("converged")
+            ok = f", {round(conv[0] * conv[2])}/{conv[2]} converged" if conv else ""
+            cells.append(_fmt(d.get("final")) + ok if d else "–")
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
