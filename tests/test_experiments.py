@@ -229,3 +229,20 @@ def test_periodic_models_are_kept_and_reported_apart(tmp_path):
     ]  # fmt: skip
     table = generalization_table(recs)["furuta"]
     assert table["smmc"][256][0] == 2.0 and table["smmc+periodic"][256][0] == 0.1
+
+
+def test_table1_counts_converged_plans_and_labels_the_bigger_bbnn():
+    def rec(model, seed, n, J, ok):
+        params = {"system": "cartpole", "model": model, "seed": seed, "n_train": n}
+        result = {"J": J, "final_distance": 10 * J, "solver": {"success": ok}}
+        return {"cell": {"params": params}, "result": result}
+
+    recs = [rec("smmc", s, 8192, 1e-3 * (s + 1), True) for s in range(3)]
+    recs += [rec("bbnn", s, 8192, 5.0, s == 0) for s in range(3)]
+    recs += [rec("bbnn", 0, 32768, 4.0, False)]
+    tab = report.swingup_table(recs)["cartpole"]
+    assert set(tab) == {"smmc", "bbnn", "bbnn-32768"}
+    assert tab["smmc"]["J"][0] == pytest.approx(2e-3) and tab["smmc"]["J"][2] == 3
+    assert tab["bbnn"]["converged"][0] == pytest.approx(1 / 3)
+    md = report._table1_markdown(report.swingup_table(recs))
+    assert "3/3 converged" in md and "1/3 converged" in md and "0/1 converged" in md
