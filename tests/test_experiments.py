@@ -213,6 +213,8 @@ def test_saved_weights_rebuild_the_periodic_architecture(tmp_path):
     assert test_mse(net, test) == pytest.approx(res["metrics"]["test_mse"], rel=1e-12)
     with pytest.raises(CheckpointError, match="not 'bbnn'"):
         load_trained_model("bbnn", sys_, w)
+    with pytest.raises(CheckpointError, match="periodic=True, but periodic=False"):
+        load_trained_model("smmc", sys_, w, periodic=False)  # e.g. a sweep cell's expectation
 
 
 def test_periodic_models_are_kept_and_reported_apart(tmp_path):

@@ -75,12 +75,16 @@ def model_weights_path(
     return Path(results_dir) / "models" / f"{system}_{kind}_{int(n_train)}_{int(seed)}.pt"
 
 
-def load_trained_model(kind: str, system, path: str | os.PathLike):
+def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: bool | None = None):
     """Build a model of ``kind`` for ``system`` and load weights saved by the experiments.
 
     Loading uses ``torch.load(weights_only=True)``: no code runs on load. The architecture
     options saved with the weights (``periodic``) are applied; files without them are the
     default architecture.
+
+    Args:
+        kind: model kind; system: the :class:`~hybridsmm.systems.System`; path: the file.
+        periodic: if given, the file must hold a model with that ``periodic`` option.
 
     Raises:
         CheckpointError: missing, corrupt, or not matching the model.
@@ -100,12 +104,18 @@ def load_trained_model(kind: str, system, path: str | os.PathLike):
             f"weights in {path} are of a {build['kind']!r} model, not {kind!r}; pass "
             f"--model {build['kind']}"
         )
+    saved_periodic = bool(build.get("periodic", False))
+    if periodic is not None and saved_periodic != bool(periodic):
+        raise CheckpointError(
+            f"weights {path} have periodic={saved_periodic}, but periodic={bool(periodic)} "
+            "was asked for; remove the file to retrain"
+        )
     hidden = build.get("hidden")
     model = build_model(
         kind,
         system,
         hidden=tuple(hidden) if hidden else None,
-        periodic=bool(build.get("periodic", False)),
+        periodic=saved_periodic,
     )
     state = blob.get("model", blob) if isinstance(blob, dict) else blob
     if isinstance(state, dict) and "model_state" in state:
@@ -301,7 +311,7 @@ def run_cell(
     :func:`~hybridsmm.experiments.generalization.run_generalization`)."""
     from .generalization import run_generalization
 
-    checkpoint = None
+    checkpoint = net = None
     if model != "true":
         checkpoint = model_weights_path(results_dir, system, model, n_train, seed, periodic)
         if not checkpoint.is_file():
@@ -318,10 +328,13 @@ def run_cell(
                 model_out=str(checkpoint),
                 periodic=periodic,
             )
+        # loaded (and checked against the cell's architecture) before any planning
+        net = load_trained_model(model, load_system(system), checkpoint, periodic=periodic)
     res = run_swingup(
         system,
         model,
         checkpoint,
+        design_model=net,
         grid=grid,
         method=method,
         workers=1,
@@ -330,13 +343,6 @@ def run_cell(
         **kwargs,
     )
     res["config"].update({"seed": seed, "n_train": n_train, "periodic": bool(periodic)})
-    if checkpoint is not None:
-        built = torch.load(checkpoint, map_location="cpu", weights_only=True).get("build", {})
-        if bool(built.get("periodic", False)) != bool(periodic):
-            raise CheckpointError(
-                f"weights {checkpoint} have periodic={built.get('periodic', False)}, the cell "
-                f"asks for periodic={periodic}; remove the file to retrain"
-            )
     return res
 
 
