@@ -111,35 +111,28 @@ class MLP(nn.Module):
         xp = x[..., self._per_idx]
         return torch.cat([x[..., self._lin_idx], torch.cos(xp), torch.sin(xp)], -1)
 
+    def _to_input(self, x: torch.Tensor, G: torch.Tensor) -> torch.Tensor:
+        r"""Chain rows indexed by the first-layer features back to the inputs:
+        :math:`(\partial \phi/\partial x)^\top G`, ``G (..., features, k) -> (..., in, k)``
+        (``G`` itself when no input is periodic)."""
+        if not self._per_idx.numel():
+            return G
+        nl, n_per = self._lin_idx.numel(), self._per_idx.numel()
+        xp = x[..., self._per_idx].unsqueeze(-1)  # (..., p, 1)
+        rows_per = (
+            -torch.sin(xp) * G[..., nl : nl + n_per, :] + torch.cos(xp) * G[..., nl + n_per :, :]
+        )
+        batch = torch.broadcast_shapes(x.shape[:-1], G.shape[:-2])
+        out = rows_per.new_zeros(*batch, self.in_features, G.shape[-1])
+        out[..., self._per_idx, :] = rows_per
+        if nl:
+            out[..., self._lin_idx, :] = G[..., :nl, :]
+        return out
+
     def _first_layer_t(self, x: torch.Tensor, W: torch.Tensor) -> torch.Tensor:
         r""":math:`(\partial \phi/\partial x)^\top W^\top`, ``(..., in, out)``, for the first
         layer's weight ``W (out, features)``."""
-        if not self._per_idx.numel():
-            return W.T
-        nl = self._lin_idx.numel()
-        n_per = self._per_idx.numel()
-        xp = x[..., self._per_idx].unsqueeze(-1)  # (..., p, 1)
-        Wc, Ws = W.T[nl : nl + n_per], W.T[nl + n_per :]  # (p, out)
-        rows_per = -torch.sin(xp) * Wc + torch.cos(xp) * Ws  # (..., p, out)
-        out = rows_per.new_zeros(*x.shape[:-1], self.in_features, W.shape[0])
-        out[..., self._per_idx, :] = rows_per
-        if nl:
-            out[..., self._lin_idx, :] = W.T[:nl].expand(*x.shape[:-1], nl, W.shape[0])
-        return out
-
-    def _gradient_to_input(self, x: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
-        """Chain a feature gradient ``g (..., features)`` back to ``x (..., in)``."""
-        if not self._per_idx.numel():
-            return g
-        nl, n_per = self._lin_idx.numel(), self._per_idx.numel()
-        xp = x[..., self._per_idx]
-        g = g.expand(*x.shape[:-1], g.shape[-1])
-        gp = -torch.sin(xp) * g[..., nl : nl + n_per] + torch.cos(xp) * g[..., nl + n_per :]
-        out = g.new_zeros(*x.shape[:-1], self.in_features)
-        out[..., self._per_idx] = gp
-        if nl:
-            out[..., self._lin_idx] = g[..., :nl]
-        return out
+        return self._to_input(x, W.T)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(..., in_features) -> (..., out_features)``."""
@@ -210,4 +203,4 @@ class MLP(nn.Module):
             g = (g * dh) @ layer.weight
         if not slopes:
             g = g.expand(*x.shape[:-1], g.shape[-1])
-        return y, self._gradient_to_input(x, g)
+        return y, self._to_input(x, g.unsqueeze(-1)).squeeze(-1)
