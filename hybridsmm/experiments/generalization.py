@@ -39,6 +39,7 @@ from ..exceptions import DataError, HybridSMMError
 from ..metrics import evaluate_model
 from ..systems import load as load_system
 from ..training import Trainer, TrainingConfig
+from .report import model_label
 
 __all__ = [
     "run_generalization",
@@ -225,7 +226,7 @@ def _groups(results: Sequence[dict], metric: str) -> dict:
     g: dict = defaultdict(lambda: defaultdict(list))
     for r in results:
         c = r["config"]
-        label = f"{c['model']}+periodic" if c.get("periodic") else c["model"]
+        label = model_label(c)
         g[(c["system"], c.get("variant", "paper"))][label].append(
             (c["n_train"], r["metrics"][metric])
         )

@@ -62,7 +62,7 @@ def _params(rec: dict) -> dict:
     return rec.get("cell", {}).get("params", rec.get("config", {}))
 
 
-def _label(params: dict) -> str:
+def model_label(params: dict) -> str:
     """Model label of a record: the kind, ``+periodic`` for periodic angle inputs."""
     model = params.get("model", "?")
     return f"{model}+periodic" if params.get("periodic") else model
@@ -90,7 +90,7 @@ def generalization_table(records: list[dict]) -> dict[str, dict[str, dict[int, t
         mse = _metric(rec, "test_mse")
         if mse is None or not {"system", "model", "n_train"} <= p.keys():
             continue
-        acc[p["system"]][_label(p)][int(p["n_train"])].append(mse)
+        acc[p["system"]][model_label(p)][int(p["n_train"])].append(mse)
     return {
         s: {m: {n: _stats(v) for n, v in sorted(by_n.items())} for m, by_n in models.items()}
         for s, models in acc.items()
@@ -109,7 +109,7 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
     common = max(set(sizes), key=sizes.count) if sizes else 0
     for rec in records:
         p = _params(rec)
-        label = _label(p)
+        label = model_label(p)
         n = int(p.get("n_train", 0) or 0)
         if label not in ("true",) and n and n != common:
             label = f"{label}-{n}"
