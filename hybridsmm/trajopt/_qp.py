@@ -292,10 +292,8 @@ class SubproblemQP:
         qp = proxsuite.proxqp.sparse.QP(last["H"].shape[0], self.ml, last["C"].shape[0])
         qp.settings.eps_abs = opts.qp_tolerance
         qp.settings.eps_rel = 0.0
-        qp.settings.max_iter = opts.qp_max_iterations
         qp.settings.verbose = False
         qp.settings.default_mu_eq = opts.qp_mu_eq
-        qp.settings.max_iter_in = opts.qp_max_iterations
         qp.init(last["H"], last["g"], last["A"], b, last["C"], last["l"], last["u"])
         return qp
 
@@ -319,6 +317,7 @@ class SubproblemQP:
                 )
             else:
                 qp.update(b=b)
+            # the budget of this solve (set by solve(); every ProxQP object gets it here)
             qp.settings.max_iter = qp.settings.max_iter_in = self._max_iter
             qp.solve()
             res = qp.results
