@@ -36,12 +36,12 @@ import torch  # noqa: E402
 
 import hybridsmm as hs  # noqa: E402
 from hybridsmm.control import (  # noqa: E402
-    SWING_UP_PRESETS,
     EnergySwingUp,
     evaluate_policy,
     swing_up_policy,
 )
 from hybridsmm.data import sample_transitions, train_val_split  # noqa: E402
+from hybridsmm.protocol import SWING_UP_PRESETS  # noqa: E402
 from hybridsmm.training import Trainer, TrainingConfig  # noqa: E402
 
 DT = 0.05

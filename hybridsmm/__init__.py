@@ -6,9 +6,20 @@ Each term is a swappable component (:mod:`hybridsmm.components`): a neural netwo
 first-principles term read from a URDF through Pinocchio, a parametric term, or a sum.
 """
 
-from . import components, control, data, experiments, metrics, systems, testing, training, trajopt
+from . import (
+    components,
+    control,
+    data,
+    experiments,
+    metrics,
+    protocol,
+    systems,
+    testing,
+    training,
+    trajopt,
+)
 from .angles import state_difference, wrap_state, wrap_to_pi
-from .builders import MODEL_KINDS, bbnn, build_model, from_urdf, paper_widths, smm, smmc
+from .builders import MODEL_KINDS, bbnn, build_model, from_urdf, smm, smmc
 from .data import TransitionDataset, sample_transitions
 from .exceptions import (
     CheckpointError,
@@ -26,6 +37,7 @@ from .exceptions import (
 from .integrators import RK4, Euler, Integrator, SemiImplicitEuler, make_integrator, rollout
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 from .pinocchio_bridge import PinocchioRobot
+from .protocol import paper_widths
 from .systems import System
 from .training import Trainer, TrainingConfig
 
@@ -34,6 +46,7 @@ __version__ = "0.1.0"
 __all__ = [
     "components",
     "systems",
+    "protocol",
     "data",
     "training",
     "metrics",

@@ -47,17 +47,11 @@ from .components import (
 from .components.physical import InertialParameters, PhysicalMassMatrix, PhysicalPotential
 from .exceptions import ShapeError, UnknownNameError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
+from .protocol import paper_widths
 from .systems import System
 from .systems import load as load_system
 
-__all__ = ["smmc", "smm", "bbnn", "from_urdf", "build_model", "paper_widths", "MODEL_KINDS"]
-
-
-def paper_widths(name: str | None) -> tuple[tuple[int, ...], tuple[int, ...]]:
-    """``(SMM hidden widths, BBNN hidden widths)`` used by the paper for a system."""
-    if name == "double_cartpole":
-        return (64,) * 4, (256,) * 4
-    return (32,) * 3, (128,) * 3
+__all__ = ["smmc", "smm", "bbnn", "from_urdf", "build_model", "MODEL_KINDS"]
 
 
 def smmc(

@@ -8,14 +8,14 @@
 A :class:`System` holds the Pinocchio robot, the actuated joints, which coordinates are
 angles, the start and goal states of the swing-up task, the input limit, and its *true*
 continuous dynamics :math:`\\dot x = f(x, u)` (Pinocchio ABA plus the URDF's joint
-friction, which Pinocchio's ABA does not apply).
+friction, which Pinocchio's ABA does not apply). The task of a bundled system (start,
+goal, input limit) is read from :data:`hybridsmm.protocol.SWINGUP_TASKS`.
 """
 
 from __future__ import annotations
 
 import importlib.metadata
 import logging
-import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from . import protocol
 from .components import JointFriction, PinocchioMassMatrix, PinocchioPotential, SelectionInputMatrix
 from .exceptions import UnknownNameError, URDFError
 from .integrators import make_integrator
@@ -46,16 +47,8 @@ _log = logging.getLogger(__name__)
 #: URDF variants of the bundled systems: frictionless (paper) or with joint friction
 VARIANTS = ("paper", "friction")
 
-# start -> goal of the swing-up task (PAPER_PROTOCOL.md §2), input limit for evaluation
-_TASKS: dict[str, tuple[list[float], list[float]]] = {
-    "cartpole": ([0.0, -math.pi, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]),
-    "acrobot": ([0.0, 0.0, 0.0, 0.0], [math.pi, 0.0, 0.0, 0.0]),
-    "furuta": ([0.0, 0.0, 0.0, 0.0], [0.0, math.pi, 0.0, 0.0]),
-    "double_cartpole": ([0.0, math.pi, 0.0, 0.0, 0.0, 0.0], [0.0] * 6),
-}
-#: names of the bundled systems
-SYSTEMS = tuple(_TASKS)
-_U_LIMIT = 200.0
+#: names of the bundled systems (one per task of :data:`hybridsmm.protocol.SWINGUP_TASKS`)
+SYSTEMS = tuple(protocol.SWINGUP_TASKS)
 
 
 def _urdf_dir() -> Path:
@@ -68,7 +61,7 @@ def _urdf_dir() -> Path:
 
 def urdf_path(name: str, variant: str = "paper") -> Path:
     """Path of a bundled URDF, e.g. ``urdf_path("furuta", "friction")``."""
-    if name not in _TASKS:
+    if name not in SYSTEMS:
         raise UnknownNameError(f"unknown system {name!r}; bundled systems: {list(SYSTEMS)}")
     if variant not in VARIANTS:
         raise UnknownNameError(f"unknown variant {variant!r}; valid variants: {list(VARIANTS)}")
@@ -120,7 +113,7 @@ class System:
     actuated_joints: tuple[str, ...]
     x_start: torch.Tensor
     x_goal: torch.Tensor
-    u_limit: float = _U_LIMIT
+    u_limit: float = protocol.U_LIMIT
     _models: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -231,11 +224,14 @@ def load(name: str, variant: str = "paper", actuated: Sequence[str] | None = Non
             joint not in the URDF (lists its joints).
         URDFError: missing or invalid URDF.
     """
-    if name in _TASKS:
-        xs, xg = _TASKS[name]
-        return _make(name, variant, urdf_path(name, variant), actuated, xs, xg, _U_LIMIT)
+    if name in SYSTEMS:
+        task = protocol.SWINGUP_TASKS[name]
+        return _make(
+            name, variant, urdf_path(name, variant), actuated, task.start, task.goal, task.u_limit
+        )
     if name in _ERD:
-        return _make(name, "urdf", example_robot_urdf(_ERD[name]), actuated, None, None, _U_LIMIT)
+        path = example_robot_urdf(_ERD[name])
+        return _make(name, "urdf", path, actuated, None, None, protocol.U_LIMIT)
     if name.endswith(".urdf") or os.path.sep in name:
         return from_urdf(name, actuated=actuated)
     raise UnknownNameError(
@@ -249,7 +245,7 @@ def from_urdf(
     actuated: Sequence[str] | None = None,
     x_start=None,
     x_goal=None,
-    u_limit: float = _U_LIMIT,
+    u_limit: float = protocol.U_LIMIT,
 ) -> System:
     """A :class:`System` from any URDF (validated with yourdfpy before Pinocchio reads it).
 
@@ -257,6 +253,7 @@ def from_urdf(
         path: the URDF file.
         actuated: actuated joints; default: from ``<transmission>``, else all joints.
         x_start, x_goal: optional ``(2 nq,)`` task states (default zeros).
-        u_limit: input limit for evaluation.
+        u_limit: input limit for evaluation [N or N·m] (default
+            :data:`hybridsmm.protocol.U_LIMIT`).
     """
     return _make(Path(path).stem, "urdf", os.fspath(path), actuated, x_start, x_goal, u_limit)

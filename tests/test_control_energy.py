@@ -9,13 +9,13 @@ import torch
 
 import hybridsmm as hs
 from hybridsmm.control import (
-    SWING_UP_PRESETS,
     EnergySwingUp,
     closed_loop_rk4,
     evaluate_policy,
     swing_up_policy,
 )
 from hybridsmm.exceptions import ShapeError, StructureError
+from hybridsmm.protocol import SWING_UP_PRESETS
 
 torch.set_num_threads(1)
 

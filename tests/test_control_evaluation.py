@@ -1,4 +1,5 @@
-"""Evaluation on the true system (paper protocol) and the TVLQR weight grid search."""
+"""Evaluation on the true system (paper protocol), the TVLQR linearisation computed once,
+and the TVLQR weight grid search over it (hybridsmm.experiments.tvlqr_grid)."""
 
 import json
 import math
@@ -9,16 +10,16 @@ import torch
 
 import hybridsmm as hs
 from hybridsmm.control import (
-    SWING_UP_PRESETS,
-    TVLQR_GRID,
     ConstantPolicy,
     Policy,
+    TVLQRLinearization,
     evaluate_policy,
     swing_up_policy,
     tvlqr,
-    tvlqr_grid_search,
 )
 from hybridsmm.exceptions import NonFiniteError, ShapeError, UnknownNameError
+from hybridsmm.experiments.tvlqr_grid import tvlqr_grid_search
+from hybridsmm.protocol import SWING_UP_PRESETS
 
 torch.set_num_threads(1)
 
@@ -31,10 +32,6 @@ def cartpole_nominal():
     pol = swing_up_policy(s.true_model, s.x_goal, u_limit=200.0, **SWING_UP_PRESETS["cartpole"])
     xs, us = hs.rollout(s.discrete(0.05), s.x_start, policy=pol, steps=80, u_limit=200.0)
     return s, xs[30:], us[30:]
-
-
-def test_grid_is_the_papers():
-    assert len(TVLQR_GRID["q"]) * len(TVLQR_GRID["r"]) * len(TVLQR_GRID["qf"]) == 486
 
 
 def test_evaluate_policy_scores():
@@ -92,6 +89,21 @@ def test_tvlqr_tracks_nominal_on_true_system(cartpole_nominal):
     assert pol.handover_step == len(us)
     open_loop = evaluate_policy(s, _Replay(us), x0=x0, steps=len(us))
     assert res.cost < open_loop.cost
+
+
+def test_linearization_policy_equals_tvlqr(cartpole_nominal):
+    """Jacobians computed once give the gains and final LQR that tvlqr() computes afresh."""
+    s, xs, us = cartpole_nominal
+    integ = s.discrete(0.05)
+    lin = TVLQRLinearization.compute(integ, xs, us, s.x_goal, s.angle_mask)
+    for q, r, qf in ((0.1, 0.1, 1.0), (10.0, 1e-3, 1e6)):
+        ref = tvlqr(integ, xs, us, q, r, qf, x_goal=s.x_goal, switch_radius=1.0)
+        pol = lin.policy(q, r, qf, switch_radius=1.0, u_limit=50.0)
+        torch.testing.assert_close(pol.K, ref.K, rtol=1e-12, atol=1e-12)
+        torch.testing.assert_close(pol.final.K, ref.final.K, rtol=1e-12, atol=1e-12)
+        assert pol.switch_radius == 1.0 and pol.u_limit.tolist() == [50.0]
+    with pytest.raises(ShapeError, match="xs_nom"):
+        TVLQRLinearization.compute(integ, xs, us[:-2], s.x_goal, s.angle_mask)
 
 
 class _Replay(Policy):

@@ -9,19 +9,15 @@ r"""Control with learned, known and hybrid models.
 * :mod:`~hybridsmm.control.energy`: energy-based swing-up from the model's own energies,
   switched to LQR at the upright.
 * :mod:`~hybridsmm.control.policies`: the policy objects (``policy(x, k) -> u``) with
-  explicit saturation; :mod:`~hybridsmm.control.evaluation`: scoring on the true system
-  and the TVLQR weight grid search.
+  explicit saturation; :mod:`~hybridsmm.control.evaluation`: scoring a policy on the true
+  system (the TVLQR weight grid search over it is
+  :mod:`hybridsmm.experiments.tvlqr_grid`).
 """
 
-from .energy import ENERGY_LAWS, SWING_UP_PRESETS, EnergySwingUp, swing_up_policy
-from .evaluation import (
-    TVLQR_GRID,
-    GridPoint,
-    GridSearchResult,
-    RolloutResult,
-    evaluate_policy,
-    tvlqr_grid_search,
-)
+from .. import protocol
+from ..weights import weight_matrix
+from .energy import ENERGY_LAWS, EnergySwingUp, swing_up_policy
+from .evaluation import RolloutResult, evaluate_policy
 from .feedback_linearization import (
     ComputedTorqueController,
     LocalAffineComputedTorque,
@@ -39,7 +35,6 @@ from .lqr import (
     lqr,
     solve_dare,
     unstabilizable_modes,
-    weight_matrix,
 )
 from .policies import (
     ConstantPolicy,
@@ -50,7 +45,11 @@ from .policies import (
     as_limit,
     closed_loop_rk4,
 )
-from .tvlqr import TVLQRPolicy, tvlqr, tvlqr_gains
+from .tvlqr import TVLQRLinearization, TVLQRPolicy, tvlqr, tvlqr_gains
+
+#: tuned swing-up options, owned by :data:`hybridsmm.protocol.SWING_UP_PRESETS` (kept here for
+#: compatibility)
+SWING_UP_PRESETS = protocol.SWING_UP_PRESETS
 
 __all__ = [
     "discrete_jacobians",
@@ -64,6 +63,7 @@ __all__ = [
     "tvlqr_gains",
     "TVLQRPolicy",
     "tvlqr",
+    "TVLQRLinearization",
     "Policy",
     "Controller",
     "SaturationReport",
@@ -84,8 +84,4 @@ __all__ = [
     "SWING_UP_PRESETS",
     "RolloutResult",
     "evaluate_policy",
-    "TVLQR_GRID",
-    "GridPoint",
-    "GridSearchResult",
-    "tvlqr_grid_search",
 ]

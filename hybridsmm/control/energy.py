@@ -41,7 +41,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from types import MappingProxyType
 
 import torch
 
@@ -52,60 +51,11 @@ from .feedback_linearization import PartialFeedbackLinearization, _gains
 from .lqr import LQRPolicy, lqr
 from .policies import Controller, SwitchingPolicy
 
-__all__ = ["EnergySwingUp", "swing_up_policy", "ENERGY_LAWS", "SWING_UP_PRESETS"]
+__all__ = ["EnergySwingUp", "swing_up_policy", "ENERGY_LAWS"]
 
 _log = logging.getLogger(__name__)
 #: pumping laws of :class:`EnergySwingUp`: saturated sign law or linear law
 ENERGY_LAWS = ("sign", "linear")
-
-_SWITCH = {"r_in": 0.6, "r_out": 2.0, "weights": (0.1, 1.0, 0.1, 1.0), "dt": 0.05}
-#: Tuned :func:`swing_up_policy` options (normalised energy, ZOH at 0.05 s, ``|u| <= 200``)
-#: for the bundled systems. Cart-pole and Furuta pump the pendulum's (passive) energy and
-#: weigh the actuated coordinate by 0.1 in the switch distance. The acrobot pumps the
-#: *total* energy through the elbow; its preset came out of a small gain search (2 of 18
-#: settings swung up and were caught) and is fragile: the pumping is chaotic.
-SWING_UP_PRESETS = MappingProxyType(
-    {
-        "furuta": MappingProxyType(
-            {
-                "k_energy": 7.0,
-                "kp": 0.5,
-                "kd": 1.0,
-                "a_max": 50.0,
-                "Q": (1.0, 10.0, 1.0, 1.0),
-                "R": 0.01,
-                **_SWITCH,
-            }
-        ),
-        "cartpole": MappingProxyType(
-            {
-                "k_energy": 1.75,
-                "kp": 5.0,
-                "kd": 5.0,
-                "a_max": 30.0,
-                "Q": (10.0, 100.0, 1.0, 1.0),
-                "R": 0.01,
-                **_SWITCH,
-            }
-        ),
-        "acrobot": MappingProxyType(
-            {
-                "energy": "total",
-                "law": "sign",
-                "k_energy": 2.0,
-                "kp": 5.0,
-                "kd": 4.0,
-                "a_max": 100.0,
-                "Q": (10.0, 10.0, 1.0, 1.0),
-                "R": 0.01,
-                "r_in": 1.0,
-                "r_out": 2.0,
-                "weights": (1.0, 1.0, 0.3, 0.3),
-                "dt": 0.05,
-            }
-        ),
-    }
-)
 
 
 class EnergySwingUp(Controller):

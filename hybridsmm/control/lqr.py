@@ -27,12 +27,12 @@ import scipy.linalg
 import torch
 
 from ..angles import state_difference
-from ..exceptions import NonFiniteError, NotPositiveDefiniteError, ShapeError, SolverError
+from ..exceptions import NonFiniteError, ShapeError, SolverError
+from ..weights import weight_matrix
 from .linearize import discrete_jacobians
 from .policies import Policy
 
 __all__ = [
-    "weight_matrix",
     "unstabilizable_modes",
     "solve_dare",
     "LQRSolution",
@@ -42,44 +42,6 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
-
-
-def weight_matrix(W, n: int, name: str, definite: bool = False) -> np.ndarray:
-    """A cost weight as an ``(n, n)`` symmetric matrix.
-
-    Args:
-        W: scalar (``W·I``), ``(n,)`` diagonal, or ``(n, n)`` matrix.
-        n: size.
-        name: for messages (``"Q"``, ``"R"``, ...).
-        definite: require positive definite (else positive semidefinite).
-
-    Raises:
-        ShapeError: wrong size or not symmetric.
-        NotPositiveDefiniteError: not (semi)definite.
-    """
-    a = np.asarray(W.detach().numpy() if isinstance(W, torch.Tensor) else W, dtype=float)
-    if a.ndim == 0:
-        a = float(a) * np.eye(n)
-    elif a.ndim == 1:
-        if a.shape != (n,):
-            raise ShapeError(f"{name} diagonal has {a.shape[0]} entries, expected {n}")
-        a = np.diag(a)
-    if a.shape != (n, n):
-        raise ShapeError(f"{name} has shape {a.shape}; expected a scalar, ({n},) or ({n}, {n})")
-    if not np.all(np.isfinite(a)):
-        raise NonFiniteError(f"{name} contains NaN or Inf")
-    if not np.allclose(a, a.T, atol=1e-12 * max(1.0, np.abs(a).max())):
-        raise ShapeError(f"{name} is not symmetric: {a.tolist()}")
-    a = 0.5 * (a + a.T)
-    ev = np.linalg.eigvalsh(a)
-    scale = max(1.0, float(np.abs(ev).max()))
-    if (definite and ev.min() <= 0) or ev.min() < -1e-12 * scale:
-        kind = "positive definite" if definite else "positive semidefinite"
-        raise NotPositiveDefiniteError(
-            f"{name} must be {kind}; its eigenvalues are {ev.tolist()} "
-            f"(use e.g. {name} = w·I with w > 0)"
-        )
-    return a
 
 
 def unstabilizable_modes(A: np.ndarray, B: np.ndarray, tol: float = 1e-9) -> list[complex]:

@@ -20,17 +20,19 @@ takes over (``PAPER_PROTOCOL.md`` §5).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from ..angles import state_difference
 from ..exceptions import NonFiniteError, ShapeError, SolverError
+from ..weights import weight_matrix
 from .linearize import discrete_jacobians
-from .lqr import LQRPolicy, _model_mask, lqr, weight_matrix
+from .lqr import LQRPolicy, _model_mask, lqr, solve_dare
 from .policies import Policy
 
-__all__ = ["tvlqr_gains", "TVLQRPolicy", "tvlqr"]
+__all__ = ["tvlqr_gains", "TVLQRPolicy", "tvlqr", "TVLQRLinearization"]
 
 
 def tvlqr_gains(A, B, Q, R, Q_F) -> tuple[np.ndarray, np.ndarray]:
@@ -202,3 +204,75 @@ def tvlqr(
     if final_lqr:
         final = lqr(integrator, xg, Q, R, angle_mask=mask, u_limit=u_limit)
     return TVLQRPolicy(xs, us, K, final, mask, xg, switch_radius, u_limit)
+
+
+@dataclass(frozen=True)
+class TVLQRLinearization:
+    r"""A nominal and the design model's discrete Jacobians along it and at the goal.
+
+    Computed once (:meth:`compute`), it gives the TVLQR policy of any weights
+    (:meth:`policy`) without touching the model again: the gains :math:`K_k` of
+    :func:`tvlqr_gains` along the nominal and an infinite-horizon LQR
+    (:func:`~hybridsmm.control.lqr.solve_dare`) at :math:`(x_g, u_g)` after the horizon.
+    Plain arrays only, so it can be sent to worker processes.
+
+    Attributes:
+        xs: ``(N+1, nx)`` nominal states; us: ``(N, nu)`` nominal inputs.
+        A: ``(N, nx, nx)``; B: ``(N, nx, nu)`` Jacobians along the nominal.
+        A_goal: ``(nx, nx)``; B_goal: ``(nx, nu)`` Jacobians at the goal.
+        x_goal: ``(nx,)``; u_goal: ``(nu,)`` (zero).
+        angle_mask: ``(nq,)`` angles wrapped in the errors.
+    """
+
+    xs: np.ndarray
+    us: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    A_goal: np.ndarray
+    B_goal: np.ndarray
+    x_goal: np.ndarray
+    u_goal: np.ndarray
+    angle_mask: tuple[bool, ...]
+
+    @classmethod
+    def compute(cls, integrator, xs_nom, us_nom, x_goal, angle_mask) -> TVLQRLinearization:
+        """Jacobians of ``integrator`` (e.g. ``RK4(model, dt)``) along ``xs_nom (N+1, nx)``,
+        ``us_nom (N, nu)`` and at ``x_goal (nx,)`` with zero input.
+
+        Raises:
+            ShapeError: inconsistent nominal shapes.
+        """
+        xs = torch.as_tensor(xs_nom, dtype=torch.float64)
+        us = torch.as_tensor(us_nom, dtype=torch.float64)
+        if xs.ndim != 2 or us.ndim != 2 or xs.shape[0] != us.shape[0] + 1:
+            raise ShapeError(
+                f"need xs_nom (N+1, nx), us_nom (N, nu); got {tuple(xs.shape)}, {tuple(us.shape)}"
+            )
+        A, B = discrete_jacobians(integrator, xs[:-1], us)
+        xg = torch.as_tensor(x_goal, dtype=torch.float64)
+        ug = torch.zeros(us.shape[1], dtype=torch.float64)
+        Ag, Bg = discrete_jacobians(integrator, xg, ug)
+        return cls(
+            xs.numpy(),
+            us.numpy(),
+            A.numpy(),
+            B.numpy(),
+            Ag.numpy(),
+            Bg.numpy(),
+            xg.numpy(),
+            ug.numpy(),
+            tuple(angle_mask),
+        )
+
+    def policy(self, Q, R, Q_F, switch_radius: float | None = None, u_limit=None) -> TVLQRPolicy:
+        """The TVLQR policy with weights ``Q, R, Q_F`` (the final LQR uses ``Q, R``).
+
+        Raises:
+            SolverError: the recursion or the DARE fails for these weights.
+        """
+        K, _ = tvlqr_gains(self.A, self.B, Q, R, Q_F)
+        sol = solve_dare(self.A_goal, self.B_goal, Q, R)
+        final = LQRPolicy(sol.K, self.x_goal, self.u_goal, self.angle_mask, solution=sol)
+        return TVLQRPolicy(
+            self.xs, self.us, K, final, self.angle_mask, self.x_goal, switch_radius, u_limit
+        )

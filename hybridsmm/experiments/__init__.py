@@ -3,7 +3,10 @@
 * :mod:`~hybridsmm.experiments.generalization`: test error against training-set size
   (paper Fig. 2), with a plotting helper and the ``hybridsmm generalization`` subcommand.
 * :mod:`~hybridsmm.experiments.swingup`: trajectory optimisation on a model, TVLQR tracking
-  on the true system (paper Table 1); ``hybridsmm swingup`` and ``hybridsmm table1``.
+  on the true system (paper Table 1); ``hybridsmm swingup`` and ``hybridsmm table1`` (the
+  ``table1`` sweep preset).
+* :mod:`~hybridsmm.experiments.tvlqr_grid`: the paper's TVLQR weight grid search on the
+  true system, in a process pool.
 * :mod:`~hybridsmm.experiments.sweep`: studies as independent, resumable cells, run on
   local processes or Ray; ``hybridsmm sweep``.
 * :mod:`~hybridsmm.experiments.report`: Fig. 2, Table 1 and a Markdown summary from a

@@ -76,7 +76,7 @@ _AXES = {
 _SINGULAR = {"systems": "system", "models": "model", "sizes": "n_train", "seeds": "seed"}
 _PRESET_DIR = Path(__file__).resolve().parent / "presets"
 #: bundled study presets (``hybridsmm sweep quick``)
-PRESETS = ("quick", "paper", "table1_reduced")
+PRESETS = ("quick", "paper", "table1", "table1_reduced")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,8 +127,14 @@ def _expand(kind: str, table: Mapping[str, Any]) -> list[Cell]:
     return list(cells.values())
 
 
-def load_study(source: str | os.PathLike) -> Study:
-    """Read a study from a TOML file or a preset name (``"quick"``, ``"paper"``).
+def load_study(source: str | os.PathLike, edit: Callable[[dict], dict] | None = None) -> Study:
+    """Read a study from a TOML file or a preset name (``"quick"``, ``"paper"``, ...).
+
+    Args:
+        source: a TOML file or a name of :data:`PRESETS`.
+        edit: applied to the parsed file (a dict of sections, each a table or a list of
+            tables) before its cells are expanded, e.g. to override a preset's values
+            (``hybridsmm table1 --seeds 2``).
 
     Raises:
         UnknownNameError: unknown preset or section.
@@ -146,6 +152,8 @@ def load_study(source: str | os.PathLike) -> Study:
         data = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as err:
         raise DataError(f"cannot parse study file {path}: {err}") from err
+    if edit is not None:
+        data = edit(data)
     name = data.get("study", {}).get("name", path.stem)
     cells: list[Cell] = []
     for section, table in data.items():

@@ -10,12 +10,13 @@ or the true Pinocchio model:
 2. TVLQR gains from the design model's RK4 Jacobians along the nominal, with an
    infinite-horizon LQR at the goal after the horizon;
 3. the TVLQR weight grid (:data:`GRIDS`) evaluated on the *true* system
-   (:func:`~hybridsmm.control.tvlqr_grid_search`), reporting the best
+   (:func:`~hybridsmm.experiments.tvlqr_grid.tvlqr_grid_search`), reporting the best
    :math:`J^\pi = \min_t\|x_t \ominus x_g\|^2` and the final distance.
 
 ``hybridsmm swingup --system S --model {true,smmc,bbnn,...} [--checkpoint P]`` runs one
-cell; ``hybridsmm table1`` trains the models it needs (5 seeds, N = 8192, BBNN-32768 on
-cart-pole) and assembles the table beside the paper's.
+cell; ``hybridsmm table1`` runs the ``table1`` sweep preset (5 seeds, N = 8192,
+BBNN-32768 on cart-pole: the models it needs, then their swing-ups) and assembles the
+table beside the paper's.
 """
 
 from __future__ import annotations
@@ -31,12 +32,13 @@ from typing import Any
 import numpy as np
 import torch
 
+from .. import protocol
 from ..builders import build_model
-from ..control import TVLQR_GRID, tvlqr_grid_search
 from ..exceptions import CheckpointError, UnknownNameError
 from ..integrators import RK4
 from ..systems import load as load_system
 from ..trajopt import SQPOptions, TrajectoryProblem, solve_trajectory
+from .tvlqr_grid import tvlqr_grid_search
 
 __all__ = [
     "GRIDS",
@@ -51,15 +53,12 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-#: systems with a swing-up task in the paper's Table 1
-SWINGUP_SYSTEMS = ("furuta", "cartpole", "acrobot")
+#: systems with a swing-up task in the paper's Table 1 (:data:`hybridsmm.protocol.TABLE1_SYSTEMS`)
+SWINGUP_SYSTEMS = protocol.TABLE1_SYSTEMS
 
-#: TVLQR weight grids: the paper's 486 combinations and a small one for quick runs
-GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
-    "paper": dict(TVLQR_GRID),
-    "small": {"q": (0.1, 1.0, 10.0), "r": (1e-3, 1e-2, 0.1, 1.0), "qf": (100.0, 1e4)},
-    "tiny": {"q": (1.0,), "r": (0.01, 0.1), "qf": (1e3,)},
-}
+#: TVLQR weight grids by name (:data:`hybridsmm.protocol.TVLQR_GRIDS`): ``"paper"`` (486
+#: combinations), ``"small"`` and ``"tiny"`` for quick runs
+GRIDS = protocol.TVLQR_GRIDS
 
 
 def model_weights_path(
@@ -370,37 +369,46 @@ def _run_cli(args: argparse.Namespace) -> int:
     return 0 if res["solver"]["success"] else 1
 
 
+def _table1_edit(args: argparse.Namespace):
+    """The ``hybridsmm table1`` options as an edit of the preset's tables: ``--systems``
+    filters, ``--seeds`` sets ``range(seeds)``, ``--epochs``/``--n-test``/``--grid`` replace
+    their values in every table, ``--n-train`` the size of the main row (the first table of
+    each kind) and ``--quick`` drops the extra rows (the later tables)."""
+
+    def edit(data: dict) -> dict:
+        for kind, size_key in (("generalization", "sizes"), ("swingup", "n_train")):
+            if kind not in data:
+                continue
+            tables = data[kind] if isinstance(data[kind], list) else [data[kind]]
+            kept = []
+            for i, table in enumerate(tables[:1] if args.quick else tables):
+                t = dict(table)
+                if args.systems is not None:
+                    t["systems"] = [s for s in t.get("systems", []) if s in args.systems]
+                    if not t["systems"]:
+                        continue
+                if args.seeds is not None:
+                    t["seeds"] = list(range(args.seeds))
+                if i == 0 and args.n_train is not None:
+                    t[size_key] = [args.n_train] if size_key == "sizes" else args.n_train
+                for key, value in (("epochs", args.epochs), ("n_test", args.n_test)):
+                    if value is not None:
+                        t[key] = value
+                if kind == "swingup" and args.grid is not None:
+                    t["grid"] = args.grid
+                kept.append(t)
+            data[kind] = kept
+        return data
+
+    return edit
+
+
 def _table1_cli(args: argparse.Namespace) -> int:
     from .report import _table1_markdown, load_records, swingup_table
-    from .sweep import Cell, Study, run_study
+    from .sweep import load_study, run_study
 
-    seeds = list(range(args.seeds))
-    cells = []
-    for s in args.systems:
-        cells.append(
-            Cell(
-                "swingup",
-                {"system": s, "model": "true", "seed": 0, "n_train": 0, "grid": args.grid},
-            )
-        )
-        runs = [(m, args.n_train) for m in ("smmc", "bbnn")]
-        if s == "cartpole" and not args.quick:
-            runs.append(("bbnn", 32768))
-        for m, n in runs:
-            for seed in seeds:
-                common = {
-                    "system": s,
-                    "model": m,
-                    "n_train": n,
-                    "seed": seed,
-                    "epochs": args.epochs,
-                    "n_test": args.n_test,
-                }
-                cells.append(Cell("generalization", dict(common)))
-                cells.append(Cell("swingup", {**common, "grid": args.grid}))
-    run_study(
-        Study("table1", cells), args.results, workers=args.workers, progress=not args.no_progress
-    )
+    study = load_study(args.preset, edit=_table1_edit(args))
+    run_study(study, args.results, workers=args.workers, progress=not args.no_progress)
     print(_table1_markdown(swingup_table(load_records(args.results, "swingup"))))
     return 0
 
@@ -422,15 +430,21 @@ def add_parser(subparsers) -> None:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_run_cli)
 
-    t = subparsers.add_parser("table1", help="train models and assemble the paper's Table 1")
+    t = subparsers.add_parser(
+        "table1",
+        help="train models and assemble the paper's Table 1 (a sweep preset, default table1)",
+    )
+    t.add_argument("--preset", default="table1", help="study preset or TOML file (default: table1)")
     t.add_argument("--results", default="results/table1")
-    t.add_argument("--systems", nargs="+", choices=SWINGUP_SYSTEMS, default=list(SWINGUP_SYSTEMS))
-    t.add_argument("--seeds", type=int, default=5)
-    t.add_argument("--n-train", type=int, default=8192)
-    t.add_argument("--epochs", type=int, default=2000)
-    t.add_argument("--n-test", type=int, default=4096)
-    t.add_argument("--grid", choices=sorted(GRIDS), default="paper")
+    t.add_argument(
+        "--systems", nargs="+", choices=SWINGUP_SYSTEMS, default=None, help="keep only these"
+    )
+    t.add_argument("--seeds", type=int, default=None, help="seeds 0..SEEDS-1 (preset: 5)")
+    t.add_argument("--n-train", type=int, default=None, help="main row's N (preset: 8192)")
+    t.add_argument("--epochs", type=int, default=None, help="preset: 2000")
+    t.add_argument("--n-test", type=int, default=None, help="preset: 4096")
+    t.add_argument("--grid", choices=sorted(GRIDS), default=None, help="preset: paper")
     t.add_argument("--workers", type=int, default=None)
-    t.add_argument("--quick", action="store_true", help="no BBNN-32768 row")
+    t.add_argument("--quick", action="store_true", help="only the main row (no BBNN-32768)")
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=_table1_cli)

@@ -16,46 +16,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 import torch
 
-from ..exceptions import NonFiniteError, NotPositiveDefiniteError, ShapeError, UnknownNameError
+from .. import protocol
+from ..exceptions import NonFiniteError, ShapeError, UnknownNameError
+from ..weights import weight_matrix
 
 __all__ = ["TrajectoryProblem", "SWINGUP_TASKS"]
 
-_PI = math.pi
-
-#: Swing-up tasks of PAPER_PROTOCOL.md §2/§5: start, goal, angle mask and (Q, R, Q_F) scales.
-#: double_cartpole has no weights in the paper; it reuses the cartpole weights.
-SWINGUP_TASKS = MappingProxyType(
-    {
-        "cartpole": dict(
-            start=(0.0, -_PI, 0.0, 0.0),
-            goal=(0.0,) * 4,
-            angles=(False, True),
-            Q=1e-2,
-            R=10.0,
-            QF=1e3,
-        ),
-        "acrobot": dict(
-            start=(0.0,) * 4, goal=(_PI, 0.0, 0.0, 0.0), angles=(True, True), Q=1e-3, R=1e-3, QF=1e3
-        ),
-        "furuta": dict(
-            start=(0.0,) * 4, goal=(0.0, _PI, 0.0, 0.0), angles=(True, True), Q=1e-3, R=1e-3, QF=1e3
-        ),
-        "double_cartpole": dict(
-            start=(0.0, _PI, 0.0, 0.0, 0.0, 0.0),
-            goal=(0.0,) * 6,
-            angles=(False, True, True),
-            Q=1e-2,
-            R=10.0,
-            QF=1e3,
-        ),
-    }
-)
+#: the swing-up task of each bundled system, owned by :data:`hybridsmm.protocol.SWINGUP_TASKS`
+#: (this name is kept for compatibility; :meth:`TrajectoryProblem.swingup` reads the protocol)
+SWINGUP_TASKS = protocol.SWINGUP_TASKS
 
 
 def _vector(value: Any, n: int, name: str) -> np.ndarray:
@@ -64,28 +38,6 @@ def _vector(value: Any, n: int, name: str) -> np.ndarray:
         a = np.full(n, float(a))
     if a.shape != (n,):
         raise ShapeError(f"{name} must have shape ({n},) (or be a scalar), got {a.shape}")
-    return a
-
-
-def _weight(value: Any, n: int, name: str, definite: bool) -> np.ndarray:
-    """Scalar -> s·I, vector -> diag, matrix kept; checked symmetric PSD (PD if ``definite``)."""
-    a = np.asarray(value, dtype=np.float64)
-    if a.ndim == 0:
-        a = float(a) * np.eye(n)
-    elif a.ndim == 1:
-        a = np.diag(a)
-    if a.shape != (n, n):
-        raise ShapeError(f"{name} must be a scalar, ({n},) or ({n}, {n}), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise NonFiniteError(f"{name} contains NaN/Inf: {a}")
-    if not np.allclose(a, a.T, rtol=1e-12, atol=1e-14):
-        raise NotPositiveDefiniteError(f"{name} must be symmetric, got {a}")
-    lo = float(np.linalg.eigvalsh(a).min())
-    if lo < 0 or (definite and lo <= 0):
-        kind = "positive definite" if definite else "positive semidefinite"
-        raise NotPositiveDefiniteError(
-            f"{name} must be {kind}; its smallest eigenvalue is {lo:.3g}. Use e.g. {name}=1e-2"
-        )
     return a
 
 
@@ -110,8 +62,8 @@ class TrajectoryProblem:
     model: torch.nn.Module
     x0: Any
     xg: Any
-    horizon: float = 2.5
-    num_knots: int = 51
+    horizon: float = protocol.SWINGUP_HORIZON
+    num_knots: int = protocol.SWINGUP_KNOTS
     Q: Any = 1.0
     R: Any = 1.0
     QF: Any = 0.0
@@ -138,9 +90,9 @@ class TrajectoryProblem:
             raise ValueError(f"num_knots must be an int >= 2, got {self.num_knots!r}")
         if not (math.isfinite(self.horizon) and self.horizon > 0):
             raise ValueError(f"horizon must be a positive number of seconds, got {self.horizon}")
-        self.Q = _weight(self.Q, nx, "Q", definite=False)
-        self.R = _weight(self.R, nu, "R", definite=True)
-        self.QF = _weight(self.QF, nx, "QF", definite=False)
+        self.Q = weight_matrix(self.Q, nx, "Q")
+        self.R = weight_matrix(self.R, nu, "R", definite=True)
+        self.QF = weight_matrix(self.QF, nx, "QF")
         for lo, hi, n, what in (("u_lower", "u_upper", nu, "u"), ("x_lower", "x_upper", nx, "x")):
             lov = getattr(self, lo)
             hiv = getattr(self, hi)
@@ -215,44 +167,54 @@ class TrajectoryProblem:
         model: torch.nn.Module,
         task: str,
         *,
-        horizon: float = 2.5,
-        num_knots: int = 51,
-        u_limit: float | None = 200.0,
+        horizon: float | None = None,
+        num_knots: int | None = None,
+        u_limit: float | None | str = "task",
         terminal_constraint: bool = True,
     ) -> TrajectoryProblem:
-        """The paper's swing-up problem (PAPER_PROTOCOL.md §5) for ``task`` on ``model``.
+        r"""The paper's swing-up problem for ``task`` on ``model``.
+
+        Start, goal, angles and the weights :math:`Q = qI,\ R = rI,\ Q_F = q_F I` are the
+        task's in :data:`hybridsmm.protocol.SWINGUP_TASKS`, read when this is called.
 
         Args:
             model: dynamics with the task's ``nq`` (learned or true).
-            task: one of :data:`SWINGUP_TASKS` (``"cartpole"``, ``"acrobot"``, ``"furuta"``,
-                ``"double_cartpole"``).
-            horizon: T [s]; num_knots: N.
-            u_limit: symmetric input bound [N or N·m] (default 200, the rollout's clip);
-                ``None`` for unbounded.
+            task: a key of :data:`hybridsmm.protocol.SWINGUP_TASKS` (``"cartpole"``,
+                ``"acrobot"``, ``"furuta"``, ``"double_cartpole"``).
+            horizon: T [s] (default :data:`hybridsmm.protocol.SWINGUP_HORIZON`, 2.5 s).
+            num_knots: N (default :data:`hybridsmm.protocol.SWINGUP_KNOTS`, 51).
+            u_limit: symmetric input bound [N or N·m]; ``"task"`` (default): the task's
+                limit (200, the rollout's clip); ``None`` for unbounded.
             terminal_constraint: impose ``x_{N-1} = x_g``.
+
+        Raises:
+            UnknownNameError: unknown task (lists the valid ones).
+            ShapeError: the model's ``nq`` is not the task's.
         """
-        spec = SWINGUP_TASKS.get(task)
+        tasks = protocol.SWINGUP_TASKS
+        spec = tasks.get(task)
         if spec is None:
             raise UnknownNameError(
-                f"unknown swing-up task {task!r}; valid tasks are {', '.join(SWINGUP_TASKS)}"
+                f"unknown swing-up task {task!r}; valid tasks are {', '.join(tasks)}"
             )
-        nq = len(spec["angles"])
-        if getattr(model, "nq", None) != nq:
+        if getattr(model, "nq", None) != spec.nq:
             raise ShapeError(
-                f"task {task!r} has nq={nq} but the model has nq={getattr(model, 'nq', None)}"
+                f"task {task!r} has nq={spec.nq} but the model has nq={getattr(model, 'nq', None)}"
             )
+        if u_limit == "task":
+            u_limit = spec.u_limit
         lim = None if u_limit is None else abs(float(u_limit))
         return cls(
             model=model,
-            x0=spec["start"],
-            xg=spec["goal"],
-            horizon=horizon,
-            num_knots=num_knots,
-            Q=spec["Q"],
-            R=spec["R"],
-            QF=spec["QF"],
+            x0=spec.start,
+            xg=spec.goal,
+            horizon=protocol.SWINGUP_HORIZON if horizon is None else horizon,
+            num_knots=protocol.SWINGUP_KNOTS if num_knots is None else num_knots,
+            Q=spec.Q,
+            R=spec.R,
+            QF=spec.QF,
             u_lower=None if lim is None else -lim,
             u_upper=lim,
             terminal_constraint=terminal_constraint,
-            angle_mask=spec["angles"],
+            angle_mask=spec.angles,
         )
