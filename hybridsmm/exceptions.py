@@ -17,6 +17,7 @@ __all__ = [
     "DataError",
     "CheckpointError",
     "DifferentiabilityError",
+    "ArtifactExistsError",
 ]
 
 
@@ -72,3 +73,7 @@ class CheckpointError(HybridSMMError, RuntimeError):
 class DifferentiabilityError(HybridSMMError, RuntimeError):
     """A derivative that a term cannot provide was requested (e.g. second derivatives of
     Pinocchio-backed terms, which are first-order differentiable only)."""
+
+
+class ArtifactExistsError(HybridSMMError, FileExistsError):
+    """A file would be overwritten although overwriting was not asked for."""

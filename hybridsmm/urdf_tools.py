@@ -20,6 +20,7 @@ import numpy as np
 import yourdfpy
 
 from .exceptions import UnknownNameError, URDFError
+from .io import atomic_write
 
 __all__ = ["validate_urdf", "read_actuated_joints", "movable_joints", "perturb_urdf"]
 
@@ -150,7 +151,7 @@ def perturb_urdf(
         URDFError: unknown link names, non-positive factors, or ``out_path`` exists.
     """
     out_path = Path(out_path)
-    if out_path.exists() and not overwrite:
+    if out_path.exists() and not overwrite:  # refuse before any work (checked again on write)
         raise URDFError(f"{out_path} exists; pass overwrite=True to replace it")
     validate_urdf(path)
     tree = ET.parse(os.fspath(path))
@@ -174,10 +175,8 @@ def perturb_urdf(
         for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
             if inertia is not None and inertia.get(key) is not None:
                 inertia.set(key, repr(float(inertia.get(key)) * f))
-    out_path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_path.with_suffix(out_path.suffix + ".tmp")
-    tree.write(tmp, xml_declaration=True, encoding="utf-8")
-    os.replace(tmp, out_path)
+    with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError) as fh:
+        tree.write(fh, xml_declaration=True, encoding="utf-8")
     _log.info("wrote %s with link scales %s", out_path, factors)
     return out_path
 

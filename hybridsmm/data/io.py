@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from ..exceptions import DataError
+from ..io import atomic_write
 from ..systems import System
 from .datasets import TrajectoryDataset, TransitionDataset
 
@@ -22,14 +23,20 @@ _FORMAT = "hybridsmm.dataset/1"
 
 
 def save_dataset(dataset, path: str | os.PathLike, overwrite: bool = False) -> Path:
-    """Write a dataset to ``.npz`` atomically (temporary file, then ``os.replace``).
+    """Write a dataset to ``.npz`` atomically (:func:`~hybridsmm.io.atomic_write`).
+
+    Args:
+        dataset: a :class:`TransitionDataset` or :class:`TrajectoryDataset`.
+        path: the ``.npz`` file.
+        overwrite: allow replacing an existing file.
+
+    Returns:
+        ``path``.
 
     Raises:
         DataError: if ``path`` exists and ``overwrite`` is False.
     """
     path = Path(path)
-    if path.exists() and not overwrite:
-        raise DataError(f"{path} exists; pass overwrite=True to replace it")
     arrays = {
         "format": np.array(_FORMAT),
         "kind": np.array(type(dataset).__name__),
@@ -42,17 +49,8 @@ def save_dataset(dataset, path: str | os.PathLike, overwrite: bool = False) -> P
     }
     if isinstance(dataset, TransitionDataset):
         arrays["x_next"] = dataset.x_next.detach().cpu().numpy()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_write(path, overwrite=overwrite, exists_error=DataError) as f:
+        np.savez(f, **arrays)
     _log.info("saved %s of %d samples to %s", type(dataset).__name__, len(dataset), path)
     return path
 

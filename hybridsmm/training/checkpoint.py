@@ -2,8 +2,8 @@
 
 A checkpoint is a ``torch.save`` of a dict holding only tensors and primitive containers,
 so it loads with ``torch.load(weights_only=True)`` (no code runs on load). It is written
-to a temporary file in the same folder and moved into place with ``os.replace``, so a
-crash never leaves a half-written checkpoint under the real name.
+with :func:`hybridsmm.io.atomic_write`, so a crash never leaves a half-written checkpoint
+under the real name.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from pathlib import Path
 import torch
 
 from ..exceptions import CheckpointError
+from ..io import atomic_write
 
 CHECKPOINT_FORMAT = "hybridsmm.checkpoint/1"
 _KEYS = {
@@ -38,19 +39,9 @@ _KEYS = {
 
 
 def write_checkpoint(path: Path, obj: dict) -> None:
-    """``torch.save`` to ``path`` atomically (tmp file + ``os.replace``)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            torch.save(obj, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    """``torch.save`` to ``path`` atomically (:func:`~hybridsmm.io.atomic_write`)."""
+    with atomic_write(path) as f:
+        torch.save(obj, f)
 
 
 def read_checkpoint(path: str | os.PathLike) -> dict:
