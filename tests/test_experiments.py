@@ -14,7 +14,8 @@ import torch
 
 from hybridsmm.exceptions import DataError, HybridSMMError, UnknownNameError
 from hybridsmm.experiments import report, sweep
-from hybridsmm.experiments.swingup import load_trained_model, run_swingup
+from hybridsmm.experiments.artifacts import load_trained_model
+from hybridsmm.experiments.swingup import run_swingup
 from hybridsmm.systems import load
 
 TINY = """
@@ -218,8 +219,8 @@ def test_saved_weights_rebuild_the_periodic_architecture(tmp_path):
 
 
 def test_periodic_models_are_kept_and_reported_apart(tmp_path):
+    from hybridsmm.experiments.artifacts import model_weights_path
     from hybridsmm.experiments.report import generalization_table
-    from hybridsmm.experiments.swingup import model_weights_path
 
     a = model_weights_path(tmp_path, "furuta", "smmc", 8192, 0)
     b = model_weights_path(tmp_path, "furuta", "smmc", 8192, 0, periodic=True)
@@ -246,5 +247,5 @@ def test_table1_counts_converged_plans_and_labels_the_bigger_bbnn():
     assert set(tab) == {"smmc", "bbnn", "bbnn-32768"}
     assert tab["smmc"]["J"][0] == pytest.approx(2e-3) and tab["smmc"]["J"][2] == 3
     assert tab["bbnn"]["converged"][0] == pytest.approx(1 / 3)
-    md = report._table1_markdown(report.swingup_table(recs))
+    md = report.table1_markdown(report.swingup_table(recs))
     assert "3/3 converged" in md and "1/3 converged" in md and "0/1 converged" in md

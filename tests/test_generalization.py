@@ -11,6 +11,7 @@ import torch
 
 from hybridsmm.exceptions import DataError
 from hybridsmm.experiments import generalization as gen
+from hybridsmm.experiments.artifacts import save_result
 
 torch.set_num_threads(1)
 TINY = dict(epochs=3, n_test=256, hidden=(8, 8), progress=False)
@@ -30,7 +31,7 @@ def test_run_returns_a_complete_json_result(tmp_path):
     assert math.isfinite(m["test_mse"]) and m["test_mse"] == m["mse"] and len(m["per_dim_mse"]) == 4
     assert len(res["training"]["history"]["val_loss"]) == 3
     assert res["timings"]["train_s"] > 0 and res["timings"]["threads"] >= 1
-    path = gen.save_result(res, tmp_path / "r.json")
+    path = save_result(res, tmp_path / "r.json")
     assert json.loads(path.read_text()) == json.loads(json.dumps(res))
     again = gen.run_generalization("cartpole", "smmc", n_train=64, seed=1, **TINY)
     assert again["metrics"]["test_mse"] == res["metrics"]["test_mse"]  # seeded end to end
@@ -42,7 +43,7 @@ def test_plot_from_result_files(tmp_path):
         for n in (32, 64):
             for seed in (0, 1):
                 r = gen.run_generalization("furuta", model, n_train=n, seed=seed, **TINY)
-                paths.append(gen.save_result(r, tmp_path / f"{model}_{n}_{seed}.json"))
+                paths.append(save_result(r, tmp_path / f"{model}_{n}_{seed}.json"))
     out = gen.plot_generalization(paths, tmp_path / "fig.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 5000
     bad = tmp_path / "bad.json"

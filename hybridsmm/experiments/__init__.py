@@ -8,12 +8,15 @@
   local processes or Ray; ``hybridsmm sweep``.
 * :mod:`~hybridsmm.experiments.report`: Fig. 2, Table 1 and a Markdown summary from a
   results folder; ``hybridsmm report``.
+* :mod:`~hybridsmm.experiments.artifacts`: the files of the experiments — trained models
+  (what they were trained on, checked on load) and result records (the results store).
 """
 
-from .generalization import load_results, plot_generalization, run_generalization, save_result
+from .artifacts import ResultStore, load_results, load_trained_model, save_result
+from .generalization import plot_generalization, run_generalization
 from .report import PAPER_TABLE1, write_report
 from .sweep import Cell, Study, load_study, run_study
-from .swingup import GRIDS, load_trained_model, plot_swingup, run_swingup
+from .swingup import GRIDS, plot_swingup, run_swingup
 
 __all__ = [
     "run_generalization",
@@ -23,6 +26,7 @@ __all__ = [
     "run_swingup",
     "plot_swingup",
     "load_trained_model",
+    "ResultStore",
     "GRIDS",
     "Cell",
     "Study",

@@ -20,14 +20,12 @@ Command line::
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
 import os
 import platform
 import time
-from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -35,16 +33,15 @@ import torch
 
 from ..builders import MODEL_KINDS, build_model
 from ..data import paper_test_set, sample_transitions, train_val_split
-from ..exceptions import DataError, HybridSMMError
+from ..exceptions import DataError
 from ..metrics import evaluate_model
 from ..systems import load as load_system
 from ..training import Trainer, TrainingConfig
-from .report import model_label
+from .artifacts import load_results, model_weights_path, save_result, save_trained_model
+from .report import generalization_table, plot_fig2
 
 __all__ = [
     "run_generalization",
-    "save_result",
-    "load_results",
     "plot_generalization",
     "add_parser",
     "run_cli",
@@ -86,8 +83,9 @@ def run_generalization(
         hidden: override the paper's widths.
         progress: tqdm bar (``None``: on a terminal only).
         keep_history: include per-epoch losses in the result.
-        model_out: if given, save the trained model's ``state_dict`` there (atomically;
-            load it with :func:`hybridsmm.experiments.swingup.load_trained_model`).
+        model_out: if given, save the trained model there
+            (:func:`~hybridsmm.experiments.artifacts.save_trained_model`; load it with
+            :func:`~hybridsmm.experiments.artifacts.load_trained_model`).
         periodic: networks see angles as ``(cos q, sin q)`` (see
             :func:`hybridsmm.builders.smmc`; the paper: raw angles).
         **config: further :class:`~hybridsmm.training.TrainingConfig` fields.
@@ -107,10 +105,9 @@ def run_generalization(
     cfg = TrainingConfig(epochs=epochs, patience=patience, seed=seed, progress=progress, **config)
     res = Trainer(net, cfg).fit(train, val)
     if model_out is not None:
-        build = {"kind": model, "periodic": bool(periodic)}
-        if hidden is not None:
-            build["hidden"] = [int(h) for h in hidden]
-        _save_weights(net, model_out, build)
+        save_trained_model(
+            net, model_out, kind=model, system=sys_, periodic=periodic, hidden=hidden
+        )
     t1 = time.perf_counter()
     metrics = evaluate_model(net, test)
     t_eval = time.perf_counter() - t1
@@ -155,16 +152,6 @@ def run_generalization(
     }
 
 
-def _save_weights(net: torch.nn.Module, path: str | os.PathLike, build: dict) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    # ``build``: how to rebuild the architecture (plain types only: weights_only loading)
-    torch.save({"model_state": net.state_dict(), "build": dict(build)}, tmp)
-    os.replace(tmp, path)
-    return path
-
-
 def run_cell(
     system: str,
     model: str,
@@ -177,8 +164,6 @@ def run_cell(
     """Sweep cell (:mod:`hybridsmm.experiments.sweep`): :func:`run_generalization` without
     the per-epoch history, saving the trained weights under ``results_dir/models/`` for the
     swing-up cells."""
-    from .swingup import model_weights_path
-
     out = model_weights_path(
         results_dir, system, model, n_train, seed, kwargs.get("periodic", False)
     )
@@ -186,51 +171,6 @@ def run_cell(
     return run_generalization(
         system, model, n_train, seed, epochs, keep_history=False, model_out=out, **kwargs
     )
-
-
-def save_result(result: dict, path: str | os.PathLike, overwrite: bool = True) -> Path:
-    """Write a result dict as JSON atomically.
-
-    Raises:
-        HybridSMMError: if ``path`` exists and ``overwrite`` is False.
-    """
-    path = Path(path)
-    if path.exists() and not overwrite:
-        raise HybridSMMError(f"{path} exists; pass overwrite=True or choose another path")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(result, indent=1, allow_nan=True))
-    os.replace(tmp, path)
-    return path
-
-
-def load_results(paths: Iterable[str | os.PathLike]) -> list[dict]:
-    """Read result JSONs written by :func:`save_result`.
-
-    Raises:
-        DataError: a missing or unreadable file, or one that is not a generalisation result.
-    """
-    out = []
-    for p in paths:
-        try:
-            r = json.loads(Path(p).read_text())
-        except (OSError, json.JSONDecodeError) as err:
-            raise DataError(f"cannot read result {p}: {err}") from err
-        if r.get("experiment") != "generalization" or "metrics" not in r:
-            raise DataError(f"{p} is not a generalization result (no 'metrics')")
-        out.append(r)
-    return out
-
-
-def _groups(results: Sequence[dict], metric: str) -> dict:
-    g: dict = defaultdict(lambda: defaultdict(list))
-    for r in results:
-        c = r["config"]
-        label = model_label(c)
-        g[(c["system"], c.get("variant", "paper"))][label].append(
-            (c["n_train"], r["metrics"][metric])
-        )
-    return g
 
 
 def plot_generalization(
@@ -246,42 +186,17 @@ def plot_generalization(
         metric: key of ``result["metrics"]`` to plot.
 
     Returns:
-        the PNG path.
+        the PNG path (drawn by :func:`~hybridsmm.experiments.report.plot_fig2`).
+
+    Raises:
+        DataError: no results, or a file that is not a generalisation result.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
     dicts = [r for r in results if isinstance(r, dict)]
     dicts += load_results([r for r in results if not isinstance(r, dict)])
     if not dicts:
         raise DataError("no results to plot; pass result dicts or JSON paths")
-    groups = _groups(dicts, metric)
-    fig, axes = plt.subplots(1, len(groups), figsize=(4.5 * len(groups), 3.6), squeeze=False)
-    for ax, ((system, variant), models) in zip(axes[0], sorted(groups.items()), strict=True):
-        for kind, pts in sorted(models.items()):
-            ns = sorted({n for n, _ in pts})
-            vals = [np.array([v for n2, v in pts if n2 == n]) for n in ns]
-            mean = np.array([v.mean() for v in vals])
-            std = np.array([v.std() for v in vals])
-            (line,) = ax.plot(ns, mean, "o-", label=kind)
-            lo = np.clip(mean - std, mean * 1e-3, None)
-            ax.fill_between(ns, lo, mean + std, color=line.get_color(), alpha=0.2)
-        ax.set_xscale("log", base=2)
-        ax.set_yscale("log")
-        ax.set_xlabel("training transitions")
-        ax.set_ylabel(f"{metric} (mean ± std over seeds)")
-        ax.set_title(system if variant == "paper" else f"{system} ({variant})")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    table = generalization_table(dicts, metric)
+    return plot_fig2(table, out, ylabel=f"{metric} (mean ± std over seeds)")
 
 
 # ---------------------------------------------------------------------- CLI

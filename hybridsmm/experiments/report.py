@@ -20,12 +20,16 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import DataError
+from ..io import atomic_write
+from .artifacts import ResultStore, record_params, record_value
 
 __all__ = [
     "load_records",
     "generalization_table",
     "swingup_table",
     "plot_fig2",
+    "table1_markdown",
+    "model_label",
     "write_report",
     "PAPER_TABLE1",
     "add_parser",
@@ -47,19 +51,9 @@ PAPER_TABLE1: dict[str, dict[str, tuple[float, float] | float]] = {
 
 
 def load_records(results_dir: str | os.PathLike, kind: str) -> list[dict[str, Any]]:
-    """All readable cell records of one kind (unreadable files are skipped with a warning)."""
-    folder = Path(results_dir) / kind
-    records = []
-    for p in sorted(folder.glob("*.json")) if folder.is_dir() else []:
-        try:
-            records.append(json.loads(p.read_text()))
-        except ValueError:
-            _log.warning("skipping unreadable %s", p)
-    return records
-
-
-def _params(rec: dict) -> dict:
-    return rec.get("cell", {}).get("params", rec.get("config", {}))
+    """All readable cell records of one kind (:meth:`ResultStore.records
+    <hybridsmm.experiments.artifacts.ResultStore.records>`)."""
+    return ResultStore(results_dir).records(kind)
 
 
 def model_label(params: dict) -> str:
@@ -68,29 +62,32 @@ def model_label(params: dict) -> str:
     return f"{model}+periodic" if params.get("periodic") else model
 
 
-def _metric(rec: dict, *names: str) -> float | None:
-    res = rec.get("result", rec)
-    for scope in (res, res.get("metrics", {}) if isinstance(res, dict) else {}):
-        for n in names:
-            if isinstance(scope, dict) and n in scope and scope[n] is not None:
-                return float(scope[n])
-    return None
-
-
 def _stats(values: list[float]) -> tuple[float, float, int]:
     a = np.asarray(values, dtype=float)
     return float(a.mean()), float(a.std()), int(a.size)
 
 
-def generalization_table(records: list[dict]) -> dict[str, dict[str, dict[int, tuple]]]:
-    """``{system: {model: {n_train: (mean, std, n_seeds)}}}`` of test MSE."""
+def _panel(params: dict) -> str:
+    """Panel of a record: the system, with its variant unless it is the paper's."""
+    variant = params.get("variant", "paper")
+    return params["system"] if variant == "paper" else f"{params['system']} ({variant})"
+
+
+def generalization_table(
+    records: list[dict], metric: str = "test_mse"
+) -> dict[str, dict[str, dict[int, tuple]]]:
+    """``{system: {model: {n_train: (mean, std, n_seeds)}}}`` of a metric (test MSE).
+
+    Records of another variant than the paper's are kept apart, under
+    ``"<system> (<variant>)"``.
+    """
     acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     for rec in records:
-        p = _params(rec)
-        mse = _metric(rec, "test_mse")
-        if mse is None or not {"system", "model", "n_train"} <= p.keys():
+        p = record_params(rec)
+        value = record_value(rec, metric)
+        if value is None or not {"system", "model", "n_train"} <= p.keys():
             continue
-        acc[p["system"]][model_label(p)][int(p["n_train"])].append(mse)
+        acc[_panel(p)][model_label(p)][int(p["n_train"])].append(value)
     return {
         s: {m: {n: _stats(v) for n, v in sorted(by_n.items())} for m, by_n in models.items()}
         for s, models in acc.items()
@@ -104,22 +101,24 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
     """
     acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     sizes = [
-        int(_params(r).get("n_train", 0)) for r in records if _params(r).get("model") != "true"
+        int(record_params(r).get("n_train", 0))
+        for r in records
+        if record_params(r).get("model") != "true"
     ]
     common = max(set(sizes), key=sizes.count) if sizes else 0
     for rec in records:
-        p = _params(rec)
+        p = record_params(rec)
         label = model_label(p)
         n = int(p.get("n_train", 0) or 0)
         if label not in ("true",) and n and n != common:
             label = f"{label}-{n}"
-        J = _metric(rec, "J", "cost", "J_pi")
-        final = _metric(rec, "final_distance", "final_error")
+        J = record_value(rec, "J")
+        final = record_value(rec, "final_distance")
         if J is not None:
             acc[p.get("system", "?")][label]["J"].append(J)
         if final is not None:
             acc[p.get("system", "?")][label]["final"].append(final)
-        solver = rec.get("result", {}).get("solver", {})
+        solver = rec.get("result", rec).get("solver", {})
         if isinstance(solver, dict) and "success" in solver:
             acc[p.get("system", "?")][label]["converged"].append(float(bool(solver["success"])))
     return {
@@ -128,8 +127,23 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
     }
 
 
-def plot_fig2(table: dict, path: str | os.PathLike) -> Path:
-    """Test MSE vs training-set size, one panel per system, log–log, mean ± std over seeds."""
+def plot_fig2(
+    table: dict, path: str | os.PathLike, ylabel: str = "test MSE (mean ± std over seeds)"
+) -> Path:
+    """Error against training-set size (paper Fig. 2): one panel per system, log–log, one
+    line per model with a band of ± one standard deviation over seeds.
+
+    Args:
+        table: :func:`generalization_table`'s ``{system: {model: {n: (mean, std, n)}}}``.
+        path: PNG path.
+        ylabel: label of the error axis.
+
+    Returns:
+        the PNG path.
+
+    Raises:
+        DataError: the table is empty.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -137,27 +151,27 @@ def plot_fig2(table: dict, path: str | os.PathLike) -> Path:
 
     systems = sorted(table)
     if not systems:
-        raise DataError("no generalization results to plot")
-    fig, axes = plt.subplots(1, len(systems), figsize=(4.2 * len(systems), 3.6), squeeze=False)
+        raise DataError("no generalization results to plot; pass result dicts or JSON paths")
+    fig, axes = plt.subplots(1, len(systems), figsize=(4.5 * len(systems), 3.6), squeeze=False)
     for ax, s in zip(axes[0], systems, strict=True):
         for model, by_n in sorted(table[s].items()):
             ns = np.array(sorted(by_n))
             mean = np.array([by_n[n][0] for n in ns])
             std = np.array([by_n[n][1] for n in ns])
-            ax.plot(ns, mean, "o-", label=model)
+            (line,) = ax.plot(ns, mean, "o-", label=model)
             lo = np.clip(mean - std, mean * 1e-3, None)
-            ax.fill_between(ns, lo, mean + std, alpha=0.2)
+            ax.fill_between(ns, lo, mean + std, color=line.get_color(), alpha=0.2)
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
         ax.set_title(s)
         ax.set_xlabel("training transitions")
+        ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0][0].set_ylabel("test MSE (next state)")
-    axes[0][-1].legend()
+        ax.legend(fontsize=8)
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format="png", dpi=120)
     plt.close(fig)
     return path
 
@@ -171,7 +185,9 @@ def _fmt(stat) -> str:
     return f"({mean:.2e} ± {std:.2e})" if not math.isnan(std) else f"{mean:.2e}"
 
 
-def _table1_markdown(sw: dict) -> str:
+def table1_markdown(sw: dict) -> str:
+    """Table 1 in Markdown, our J^π beside the paper's, then final distances and how many
+    SQP runs converged (``sw``: :func:`swingup_table`)."""
     cols = ["smmc", "bbnn", "bbnn-32768", "true"]
     lines = [
         "| system | "
@@ -237,8 +253,8 @@ def write_report(results_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     paths: dict[str, str] = {}
     if gen:
         paths["fig2"] = str(plot_fig2(gen, out / "fig2.png"))
-    table1 = _table1_markdown(sw)
-    (out / "table1.md").write_text(table1 + "\n")
+    table1 = table1_markdown(sw)
+    _write_text(out / "table1.md", table1 + "\n")
     paths["table1"] = str(out / "table1.md")
     summary = [
         "# hybridsmm reproduction summary",
@@ -254,13 +270,19 @@ def write_report(results_dir: str | os.PathLike, out_dir: str | os.PathLike | No
         table1,
         "",
     ]
-    (out / "summary.md").write_text("\n".join(summary))
+    _write_text(out / "summary.md", "\n".join(summary))
     paths["summary"] = str(out / "summary.md")
-    (out / "summary.json").write_text(
-        json.dumps({"generalization": _jsonable(gen), "swingup": _jsonable(sw)}, indent=2)
+    _write_text(
+        out / "summary.json",
+        json.dumps({"generalization": _jsonable(gen), "swingup": _jsonable(sw)}, indent=2),
     )
     paths["summary_json"] = str(out / "summary.json")
     return paths
+
+
+def _write_text(path: Path, text: str) -> None:
+    with atomic_write(path, "w") as fh:
+        fh.write(text)
 
 
 def _jsonable(table: dict) -> dict:

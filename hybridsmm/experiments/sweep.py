@@ -19,8 +19,9 @@ A study is described in a small TOML file::
     seeds = [0]
     n_train = 1024
 
-Every cell runs as its own job and writes ``RESULTS/<kind>/<cell id>.json`` atomically
-(temporary file + :func:`os.replace`). Cells whose JSON is already there are skipped, so a
+Every cell runs as its own job and its record is kept in the study's
+:class:`~hybridsmm.experiments.artifacts.ResultStore`, ``RESULTS/<kind>/<cell id>.json``
+(written atomically). Cells whose JSON is already there are skipped, so a
 study killed half-way resumes by re-running the same command. Executors: local processes
 (default, one per core) and Ray (``pip install hybridsmm[ray]``; ``--executor ray
 --address ...``), which produce the same JSON.
@@ -43,6 +44,7 @@ from pathlib import Path
 from typing import Any
 
 from ..exceptions import DataError, HybridSMMError, UnknownNameError
+from .artifacts import ResultStore
 
 __all__ = [
     "Cell",
@@ -167,8 +169,9 @@ def load_study(source: str | os.PathLike) -> Study:
 
 
 def cell_path(results_dir: str | os.PathLike, cell: Cell) -> Path:
-    """Where a cell's JSON result lives."""
-    return Path(results_dir) / cell.kind / f"{cell.id}.json"
+    """Where a cell's JSON result lives (:meth:`ResultStore.path
+    <hybridsmm.experiments.artifacts.ResultStore.path>`)."""
+    return ResultStore(results_dir).path(cell)
 
 
 def _resolve(kind: str) -> Callable[..., dict]:
@@ -180,16 +183,6 @@ def _resolve(kind: str) -> Callable[..., dict]:
         ) from None
     module, func = target.split(":")
     return getattr(importlib.import_module(module), func)
-
-
-def _write_atomic(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(payload, fh, indent=2, sort_keys=True)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def compute_cell(kind: str, params: dict, results_dir: str) -> dict:
@@ -217,20 +210,8 @@ def compute_cell(kind: str, params: dict, results_dir: str) -> dict:
 def run_cell(kind: str, params: dict, results_dir: str) -> dict:
     """:func:`compute_cell`, then write the record atomically to :func:`cell_path`."""
     record = compute_cell(kind, params, results_dir)
-    _write_atomic(cell_path(results_dir, Cell(kind, params)), record)
+    ResultStore(results_dir).put(Cell(kind, params), record)
     return record
-
-
-def _done(results_dir: Path, cell: Cell) -> bool:
-    p = cell_path(results_dir, cell)
-    if not p.is_file():
-        return False
-    try:
-        json.loads(p.read_text())["result"]
-    except (ValueError, KeyError):
-        _log.warning("ignoring unreadable result %s; the cell will be re-run", p)
-        return False
-    return True
 
 
 def _order(cells: Iterable[Cell]) -> list[Cell]:
@@ -267,7 +248,8 @@ def run_study(
     if executor not in EXECUTORS:
         raise UnknownNameError(f"unknown executor {executor!r}; valid: {list(EXECUTORS)}")
     results_dir = Path(results_dir)
-    todo = [c for c in _order(study.cells) if not _done(results_dir, c)]
+    store = ResultStore(results_dir)
+    todo = [c for c in _order(study.cells) if not store.has(c)]
     skipped = len(study.cells) - len(todo)
     _log.info("study %s: %d cells, %d already done", study.name, len(study.cells), skipped)
     workers = workers or os.cpu_count() or 1
@@ -337,7 +319,7 @@ def _run_ray(cells, results_dir, workers, address, bar):
             cell = refs[ready[0]]
             try:
                 record = ray.get(ready[0])
-                _write_atomic(cell_path(results_dir, cell), record)  # written by the driver
+                ResultStore(results_dir).put(cell, record)  # written by the driver
             except Exception as err:
                 failures.append((cell, err))
             bar.update()

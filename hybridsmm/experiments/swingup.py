@@ -31,18 +31,17 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..builders import build_model
 from ..control import TVLQR_GRID, tvlqr_grid_search
 from ..exceptions import CheckpointError, UnknownNameError
 from ..integrators import RK4
+from ..io import atomic_write
 from ..systems import load as load_system
 from ..trajopt import SQPOptions, TrajectoryProblem, solve_trajectory
+from .artifacts import load_trained_model, model_weights_path, save_result
 
 __all__ = [
     "GRIDS",
     "SWINGUP_SYSTEMS",
-    "load_trained_model",
-    "model_weights_path",
     "run_swingup",
     "run_cell",
     "plot_swingup",
@@ -60,73 +59,6 @@ GRIDS: dict[str, dict[str, tuple[float, ...]]] = {
     "small": {"q": (0.1, 1.0, 10.0), "r": (1e-3, 1e-2, 0.1, 1.0), "qf": (100.0, 1e4)},
     "tiny": {"q": (1.0,), "r": (0.01, 0.1), "qf": (1e3,)},
 }
-
-
-def model_weights_path(
-    results_dir: str | os.PathLike,
-    system: str,
-    model: str,
-    n_train: int,
-    seed: int,
-    periodic: bool = False,
-) -> Path:
-    """Where the sweep keeps a trained model's weights (periodic-input models apart)."""
-    kind = f"{model}_periodic" if periodic else model
-    return Path(results_dir) / "models" / f"{system}_{kind}_{int(n_train)}_{int(seed)}.pt"
-
-
-def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: bool | None = None):
-    """Build a model of ``kind`` for ``system`` and load weights saved by the experiments.
-
-    Loading uses ``torch.load(weights_only=True)``: no code runs on load. The architecture
-    options saved with the weights (``periodic``) are applied; files without them are the
-    default architecture.
-
-    Args:
-        kind: model kind; system: the :class:`~hybridsmm.systems.System`; path: the file.
-        periodic: if given, the file must hold a model with that ``periodic`` option.
-
-    Raises:
-        CheckpointError: missing, corrupt, or not matching the model.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"model weights {path} not found; train the model first")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:
-        raise CheckpointError(f"cannot read model weights {path}: {err}") from err
-    build = blob.get("build", {}) if isinstance(blob, dict) else {}
-    if not isinstance(build, dict):
-        raise CheckpointError(f"weights in {path} have a malformed 'build' entry: {build!r}")
-    if build.get("kind", kind) != kind:
-        raise CheckpointError(
-            f"weights in {path} are of a {build['kind']!r} model, not {kind!r}; pass "
-            f"--model {build['kind']}"
-        )
-    saved_periodic = bool(build.get("periodic", False))
-    if periodic is not None and saved_periodic != bool(periodic):
-        raise CheckpointError(
-            f"weights {path} have periodic={saved_periodic}, but periodic={bool(periodic)} "
-            "was asked for; remove the file to retrain"
-        )
-    hidden = build.get("hidden")
-    model = build_model(
-        kind,
-        system,
-        hidden=tuple(hidden) if hidden else None,
-        periodic=saved_periodic,
-    )
-    state = blob.get("model", blob) if isinstance(blob, dict) else blob
-    if isinstance(state, dict) and "model_state" in state:
-        state = state["model_state"]
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, TypeError, AttributeError) as err:
-        raise CheckpointError(
-            f"weights in {path} do not match a {kind!r} model of {system.name}: {err}"
-        ) from err
-    return model.double().eval()
 
 
 def run_swingup(
@@ -286,8 +218,8 @@ def plot_swingup(result: dict, path: str | os.PathLike) -> Path:
     fig.suptitle(f"{cfg['system']} swing-up, model {cfg['model']}: J = {result['J']}")
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    with atomic_write(path) as fh:
+        fig.savefig(fh, format="png", dpi=110)
     plt.close(fig)
     return path
 
@@ -360,18 +292,14 @@ def _run_cli(args: argparse.Namespace) -> int:
     out = {k: res[k] for k in ("J", "final_distance", "best_weights", "solver", "timings")}
     print(json.dumps(out, indent=2))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(str(args.json) + ".tmp")
-        tmp.write_text(json.dumps(res, indent=2))
-        os.replace(tmp, args.json)
-        print(f"wrote {args.json}")
+        print(f"wrote {save_result(res, args.json)}")
     if args.plot:
         print(f"wrote {plot_swingup(res, args.plot)}")
     return 0 if res["solver"]["success"] else 1
 
 
 def _table1_cli(args: argparse.Namespace) -> int:
-    from .report import _table1_markdown, load_records, swingup_table
+    from .report import load_records, swingup_table, table1_markdown
     from .sweep import Cell, Study, run_study
 
     seeds = list(range(args.seeds))
@@ -401,7 +329,7 @@ def _table1_cli(args: argparse.Namespace) -> int:
     run_study(
         Study("table1", cells), args.results, workers=args.workers, progress=not args.no_progress
     )
-    print(_table1_markdown(swingup_table(load_records(args.results, "swingup"))))
+    print(table1_markdown(swingup_table(load_records(args.results, "swingup"))))
     return 0
 
 
