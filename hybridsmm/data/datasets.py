@@ -1,16 +1,16 @@
 """Dataset containers: :class:`TransitionDataset` and :class:`TrajectoryDataset`.
 
 Both validate their arrays on construction (shapes, NaN/Inf, ``dt``) and can check that
-they were made for a given system and time step.
+they were made for a given system and time step. They do not know their file format:
+:func:`~hybridsmm.data.save_dataset` and :func:`~hybridsmm.data.load_dataset`
+(:mod:`hybridsmm.data.io`) write and read them.
 """
 
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -167,12 +167,6 @@ class TransitionDataset:
         """Copy with floating arrays cast to ``dtype``."""
         return _map_arrays(self, lambda a: a.to(dtype))
 
-    def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
-        """Same as :func:`save_dataset`."""
-        from .io import save_dataset
-
-        return save_dataset(self, path, overwrite=overwrite)
-
 
 @dataclass
 class TrajectoryDataset:
@@ -267,9 +261,3 @@ class TrajectoryDataset:
             self.angle_mask,
             meta,
         )
-
-    def save(self, path: str | os.PathLike, overwrite: bool = False) -> Path:
-        """Same as :func:`save_dataset`."""
-        from .io import save_dataset
-
-        return save_dataset(self, path, overwrite=overwrite)
