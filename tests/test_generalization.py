@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 
 import pytest
 import torch
 
+from hybridsmm.cli import build_parser
 from hybridsmm.exceptions import DataError
 from hybridsmm.experiments import generalization as gen
 from hybridsmm.experiments.artifacts import save_result
@@ -53,8 +53,7 @@ def test_plot_from_result_files(tmp_path):
 
 
 def test_cli_subcommand(tmp_path, capsys):
-    parser = argparse.ArgumentParser(prog="hybridsmm")
-    gen.add_parser(parser.add_subparsers(dest="command", required=True))
+    parser = build_parser()
     out = tmp_path / "cli.json"
     args = parser.parse_args(
         [
@@ -81,7 +80,7 @@ def test_cli_subcommand(tmp_path, capsys):
     args = parser.parse_args(
         ["generalization", "--plot", str(out), "--png", str(tmp_path / "p.png")]
     )
-    assert gen.run_cli(args) == 0 and (tmp_path / "p.png").is_file()
+    assert args.func(args) == 0 and (tmp_path / "p.png").is_file()
     with pytest.raises(SystemExit):
         parser.parse_args(["generalization", "--model", "nonsense"])
 

@@ -1,16 +1,13 @@
 """Sphinx extension: the ``hybridsmm-cli`` directive, the ``--help`` of every subcommand.
 
-The help texts come from :func:`hybridsmm.cli.main` itself (``hybridsmm --help`` and
-``hybridsmm SUBCOMMAND --help``), so the reference lists exactly the subcommands that the
-installed command line registers. Each one gets a section with the label
-``cli-SUBCOMMAND``.
+The help texts come from :func:`hybridsmm.cli.build_parser` itself (``hybridsmm --help``
+and ``hybridsmm SUBCOMMAND --help``), so the reference lists exactly the subcommands of
+the command line. Each one gets a section with the label ``cli-SUBCOMMAND``.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import io
 import os
 
 from docutils import nodes
@@ -22,34 +19,30 @@ from sphinx.util.nodes import nested_parse_with_titles
 _WIDTH = "88"
 
 
-def _help(argv: list[str]) -> str:
-    """What ``hybridsmm ARGV`` prints (``--help`` exits through SystemExit)."""
-    from hybridsmm.cli import main
+def _parsers() -> tuple[argparse.ArgumentParser, dict[str, tuple[str, argparse.ArgumentParser]]]:
+    """The top-level parser and ``{name: (one-line help, parser)}`` of each subcommand, in
+    the order :func:`~hybridsmm.cli.build_parser` declares them."""
+    from hybridsmm.cli import build_parser
 
-    buf = io.StringIO()
+    parser = build_parser()
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help or "" for a in action._choices_actions}
+            return parser, {n: (helps.get(n, ""), p) for n, p in action.choices.items()}
+    return parser, {}
+
+
+def _format(parser: argparse.ArgumentParser) -> str:
+    """``parser.format_help()`` at ``_WIDTH`` columns (argparse reads ``COLUMNS``)."""
     old = os.environ.get("COLUMNS")
     os.environ["COLUMNS"] = _WIDTH
     try:
-        with contextlib.redirect_stdout(buf), contextlib.suppress(SystemExit):
-            main(argv)
+        return parser.format_help().rstrip()
     finally:
         if old is None:
             os.environ.pop("COLUMNS", None)
         else:
             os.environ["COLUMNS"] = old
-    return buf.getvalue().rstrip()
-
-
-def _subcommands() -> list[tuple[str, str]]:
-    """``(name, one-line help)`` of each registered subcommand, in registration order."""
-    from hybridsmm.cli import build_parser
-
-    _help(["--help"])  # lets main() register the experiment subcommands
-    for action in build_parser()._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            helps = {a.dest: a.help or "" for a in action._choices_actions}
-            return [(name, helps.get(name, "")) for name in action.choices]
-    return []
 
 
 def _literal(text: str) -> list[str]:
@@ -62,21 +55,19 @@ class CLIHelp(SphinxDirective):
     has_content = False
 
     def run(self) -> list[nodes.Node]:
-        subs = _subcommands()
         from hybridsmm import cli
 
-        # rebuild the page when the command line or a subcommand's module changes
-        for module in [cli, *getattr(cli, "_COMMAND_MODULES", [])]:
-            self.env.note_dependency(module.__file__)
-        lines = _literal(_help(["--help"])) + ["", ".. list-table::", "   :header-rows: 1", ""]
+        parser, subs = _parsers()
+        self.env.note_dependency(cli.__file__)  # rebuild the page when the parser changes
+        lines = _literal(_format(parser)) + ["", ".. list-table::", "   :header-rows: 1", ""]
         lines += ["   * - subcommand", "     - what it does"]
-        for name, text in subs:
+        for name, (text, _) in subs.items():
             lines += [f"   * - :ref:`hybridsmm {name} <cli-{name}>`", f"     - {text}"]
         lines.append("")
-        for name, _ in subs:
+        for name, (_, sub) in subs.items():
             title = f"``hybridsmm {name}``"
             lines += [f".. _cli-{name}:", "", title, "-" * len(title), ""]
-            lines += _literal(_help([name, "--help"])) + [""]
+            lines += _literal(_format(sub)) + [""]
         node = nodes.section()
         node.document = self.state.document
         nested_parse_with_titles(self.state, StringList(lines, source="hybridsmm-cli"), node)

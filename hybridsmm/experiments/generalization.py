@@ -19,9 +19,7 @@ Command line::
 
 from __future__ import annotations
 
-import argparse
 import logging
-import math
 import os
 import platform
 import time
@@ -31,20 +29,18 @@ from typing import Any
 
 import torch
 
-from ..builders import MODEL_KINDS, build_model
+from ..builders import build_model
 from ..data import paper_test_set, sample_transitions, train_val_split
 from ..exceptions import DataError
 from ..metrics import evaluate_model
 from ..systems import load as load_system
 from ..training import Trainer, TrainingConfig
-from .artifacts import load_results, model_weights_path, save_result, save_trained_model
+from .artifacts import load_results, model_weights_path, save_trained_model
 from .report import generalization_table, plot_fig2
 
 __all__ = [
     "run_generalization",
     "plot_generalization",
-    "add_parser",
-    "run_cli",
 ]
 
 _log = logging.getLogger(__name__)
@@ -197,74 +193,3 @@ def plot_generalization(
         raise DataError("no results to plot; pass result dicts or JSON paths")
     table = generalization_table(dicts, metric)
     return plot_fig2(table, out, ylabel=f"{metric} (mean ± std over seeds)")
-
-
-# ---------------------------------------------------------------------- CLI
-def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register the ``generalization`` subcommand on an ``argparse`` subparsers object."""
-    p = subparsers.add_parser(
-        "generalization",
-        help="train a model on N transitions and report the test error (paper Fig. 2)",
-        description=__doc__.split("\n\n")[0],
-    )
-    p.add_argument("--system", default="cartpole", help="bundled system (default cartpole)")
-    p.add_argument("--variant", default="paper", choices=("paper", "friction"))
-    p.add_argument("--model", default="smmc", choices=sorted(MODEL_KINDS), help="model kind")
-    p.add_argument("--n-train", type=int, default=1024, help="training transitions")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--epochs", type=int, default=2000)
-    p.add_argument("--patience", type=int, default=500, help="early stopping (0: off)")
-    p.add_argument("--n-test", type=int, default=None, help="test transitions (default paper)")
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
-    p.add_argument("--json", type=Path, default=None, help="write the result here")
-    p.add_argument("--save-model", type=Path, default=None, help="save the trained weights here")
-    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    p.add_argument(
-        "--periodic",
-        action="store_true",
-        help="networks see angles as (cos q, sin q) (the paper: raw angles)",
-    )
-    p.add_argument(
-        "--plot",
-        nargs="+",
-        type=Path,
-        default=None,
-        metavar="JSON",
-        help="instead of training: plot these result JSONs (error vs N) to --png",
-    )
-    p.add_argument("--png", type=Path, default=Path("generalization.png"))
-    p.set_defaults(func=run_cli)
-    return p
-
-
-def run_cli(args: argparse.Namespace) -> int:
-    """Run the ``generalization`` subcommand; returns the process exit code."""
-    if args.plot:
-        out = plot_generalization(args.plot, args.png)
-        print(f"wrote {out}")
-        return 0
-    torch.set_num_threads(max(1, args.threads))
-    res = run_generalization(
-        args.system,
-        args.model,
-        args.n_train,
-        args.seed,
-        args.epochs,
-        variant=args.variant,
-        n_test=args.n_test,
-        patience=args.patience or None,
-        batch_size=args.batch_size,
-        progress=False if args.no_progress else None,
-        model_out=args.save_model,
-        periodic=args.periodic,
-    )
-    m = res["metrics"]
-    print(
-        f"{args.system} {args.model} N={args.n_train} seed={args.seed}: test MSE "
-        f"{m['test_mse']:.3e} (best epoch {res['training']['best_epoch']}, "
-        f"{res['timings']['train_s']:.1f} s training)"
-    )
-    if args.json is not None:
-        print(f"wrote {save_result(res, args.json)}")
-    return 0 if math.isfinite(m["test_mse"]) else 1

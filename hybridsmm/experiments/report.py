@@ -32,7 +32,6 @@ __all__ = [
     "model_label",
     "write_report",
     "PAPER_TABLE1",
-    "add_parser",
 ]
 
 _log = logging.getLogger(__name__)
@@ -294,18 +293,3 @@ def _jsonable(table: dict) -> dict:
         return v
 
     return conv(table)
-
-
-def _run(args) -> int:
-    paths = write_report(args.results_dir, args.out)
-    for k, v in paths.items():
-        print(f"{k}: {v}")
-    return 0
-
-
-def add_parser(subparsers) -> None:
-    """Register ``hybridsmm report``."""
-    p = subparsers.add_parser("report", help="draw Fig. 2, Table 1 and a summary from results")
-    p.add_argument("results_dir", help="folder written by `hybridsmm sweep`")
-    p.add_argument("--out", default=None, help="output folder (default: the results folder)")
-    p.set_defaults(func=_run)

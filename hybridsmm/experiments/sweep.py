@@ -327,37 +327,3 @@ def _run_ray(cells, results_dir, workers, address, bar):
         if started:
             ray.shutdown()
     return failures
-
-
-def _run_cli(args) -> int:
-    study = load_study(args.study)
-    counts = run_study(
-        study,
-        args.results,
-        executor=args.executor,
-        workers=args.workers,
-        address=args.address,
-        progress=not args.no_progress,
-    )
-    print(json.dumps({"study": study.name, "results": str(args.results), **counts}))
-    if args.report:
-        from .report import write_report
-
-        for k, v in write_report(args.results).items():
-            print(f"{k}: {v}")
-    return 0
-
-
-def add_parser(subparsers) -> None:
-    """Register ``hybridsmm sweep``."""
-    p = subparsers.add_parser(
-        "sweep", help="run a study (TOML file or preset) cell by cell, resuming where it stopped"
-    )
-    p.add_argument("study", help=f"TOML file or preset name {list(PRESETS)}")
-    p.add_argument("--results", default="results", help="output folder (default: results)")
-    p.add_argument("--executor", choices=EXECUTORS, default="local")
-    p.add_argument("--workers", type=int, default=None, help="parallel jobs (default: cores)")
-    p.add_argument("--address", default=None, help="Ray cluster address (executor ray)")
-    p.add_argument("--report", action="store_true", help="write Fig. 2, Table 1 and summary")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_run_cli)

@@ -20,8 +20,6 @@ cart-pole) and assembles the table beside the paper's.
 
 from __future__ import annotations
 
-import argparse
-import json
 import logging
 import os
 import time
@@ -37,7 +35,7 @@ from ..integrators import RK4
 from ..io import atomic_write
 from ..systems import load as load_system
 from ..trajopt import SQPOptions, TrajectoryProblem, solve_trajectory
-from .artifacts import load_trained_model, model_weights_path, save_result
+from .artifacts import load_trained_model, model_weights_path
 
 __all__ = [
     "GRIDS",
@@ -45,7 +43,6 @@ __all__ = [
     "run_swingup",
     "run_cell",
     "plot_swingup",
-    "add_parser",
 ]
 
 _log = logging.getLogger(__name__)
@@ -276,89 +273,3 @@ def run_cell(
     )
     res["config"].update({"seed": seed, "n_train": n_train, "periodic": bool(periodic)})
     return res
-
-
-def _run_cli(args: argparse.Namespace) -> int:
-    res = run_swingup(
-        args.system,
-        args.model,
-        args.checkpoint,
-        method=args.method,
-        grid=args.grid,
-        switch_radius=args.switch_radius,
-        workers=args.workers,
-        progress=not args.no_progress,
-    )
-    out = {k: res[k] for k in ("J", "final_distance", "best_weights", "solver", "timings")}
-    print(json.dumps(out, indent=2))
-    if args.json:
-        print(f"wrote {save_result(res, args.json)}")
-    if args.plot:
-        print(f"wrote {plot_swingup(res, args.plot)}")
-    return 0 if res["solver"]["success"] else 1
-
-
-def _table1_cli(args: argparse.Namespace) -> int:
-    from .report import load_records, swingup_table, table1_markdown
-    from .sweep import Cell, Study, run_study
-
-    seeds = list(range(args.seeds))
-    cells = []
-    for s in args.systems:
-        cells.append(
-            Cell(
-                "swingup",
-                {"system": s, "model": "true", "seed": 0, "n_train": 0, "grid": args.grid},
-            )
-        )
-        runs = [(m, args.n_train) for m in ("smmc", "bbnn")]
-        if s == "cartpole" and not args.quick:
-            runs.append(("bbnn", 32768))
-        for m, n in runs:
-            for seed in seeds:
-                common = {
-                    "system": s,
-                    "model": m,
-                    "n_train": n,
-                    "seed": seed,
-                    "epochs": args.epochs,
-                    "n_test": args.n_test,
-                }
-                cells.append(Cell("generalization", dict(common)))
-                cells.append(Cell("swingup", {**common, "grid": args.grid}))
-    run_study(
-        Study("table1", cells), args.results, workers=args.workers, progress=not args.no_progress
-    )
-    print(table1_markdown(swingup_table(load_records(args.results, "swingup"))))
-    return 0
-
-
-def add_parser(subparsers) -> None:
-    """Register ``hybridsmm swingup`` and ``hybridsmm table1``."""
-    p = subparsers.add_parser(
-        "swingup", help="plan a swing-up on a model, track it on the true system"
-    )
-    p.add_argument("--system", choices=SWINGUP_SYSTEMS, default="cartpole")
-    p.add_argument("--model", default="true", help="model kind (true, smmc, bbnn, ...)")
-    p.add_argument("--checkpoint", default=None, help="weights of the trained model")
-    p.add_argument("--method", choices=("rk4_shooting", "hermite_simpson"), default="rk4_shooting")
-    p.add_argument("--grid", choices=sorted(GRIDS), default="paper")
-    p.add_argument("--switch-radius", type=float, default=None)
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--json", default=None, help="write the full result here")
-    p.add_argument("--plot", default=None, help="PNG of nominal vs realised trajectories")
-    p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=_run_cli)
-
-    t = subparsers.add_parser("table1", help="train models and assemble the paper's Table 1")
-    t.add_argument("--results", default="results/table1")
-    t.add_argument("--systems", nargs="+", choices=SWINGUP_SYSTEMS, default=list(SWINGUP_SYSTEMS))
-    t.add_argument("--seeds", type=int, default=5)
-    t.add_argument("--n-train", type=int, default=8192)
-    t.add_argument("--epochs", type=int, default=2000)
-    t.add_argument("--n-test", type=int, default=4096)
-    t.add_argument("--grid", choices=sorted(GRIDS), default="paper")
-    t.add_argument("--workers", type=int, default=None)
-    t.add_argument("--quick", action="store_true", help="no BBNN-32768 row")
-    t.add_argument("--no-progress", action="store_true")
-    t.set_defaults(func=_table1_cli)
