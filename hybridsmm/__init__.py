@@ -11,10 +11,13 @@ from .angles import state_difference, wrap_state, wrap_to_pi
 from .builders import MODEL_KINDS, bbnn, build_model, from_urdf, paper_widths, smm, smmc
 from .data import TransitionDataset, sample_transitions
 from .exceptions import (
+    ArtifactExistsError,
     CheckpointError,
     DataError,
     DifferentiabilityError,
     HybridSMMError,
+    InvalidValueError,
+    MissingDependencyError,
     NonFiniteError,
     NotPositiveDefiniteError,
     ShapeError,
@@ -77,4 +80,7 @@ __all__ = [
     "DataError",
     "CheckpointError",
     "DifferentiabilityError",
+    "InvalidValueError",
+    "MissingDependencyError",
+    "ArtifactExistsError",
 ]

@@ -45,7 +45,7 @@ from .components import (
     ZeroPotential,
 )
 from .components.physical import InertialParameters, PhysicalMassMatrix, PhysicalPotential
-from .exceptions import ShapeError, UnknownNameError
+from .exceptions import InvalidValueError, ShapeError, UnknownNameError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 from .systems import System
 from .systems import load as load_system
@@ -136,7 +136,7 @@ def _periodic(periodic: bool, angle_mask, nq: int) -> list[bool] | None:
     if not periodic:
         return None
     if angle_mask is None:
-        raise ShapeError("periodic=True needs the angle_mask of the coordinates")
+        raise InvalidValueError("periodic=True needs the angle_mask of the coordinates")
     mask = [bool(a) for a in angle_mask]
     if len(mask) != nq:
         raise ShapeError(f"angle_mask has {len(mask)} entries for nq={nq}")

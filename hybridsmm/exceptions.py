@@ -8,6 +8,7 @@ from __future__ import annotations
 __all__ = [
     "HybridSMMError",
     "ShapeError",
+    "InvalidValueError",
     "NonFiniteError",
     "UnknownNameError",
     "URDFError",
@@ -17,6 +18,7 @@ __all__ = [
     "DataError",
     "CheckpointError",
     "DifferentiabilityError",
+    "MissingDependencyError",
     "ArtifactExistsError",
 ]
 
@@ -27,6 +29,14 @@ class HybridSMMError(Exception):
 
 class ShapeError(HybridSMMError, ValueError):
     """An array has the wrong shape or the wrong number of trailing dimensions."""
+
+
+class InvalidValueError(HybridSMMError, ValueError):
+    """A value has the right shape but is outside what it may be: a non-positive step or
+    gain, an empty range, an option that needs another one.
+
+    Shapes have :class:`ShapeError`, unknown names :class:`UnknownNameError`.
+    """
 
 
 class NonFiniteError(HybridSMMError, ValueError):
@@ -59,7 +69,20 @@ class StructureError(HybridSMMError, TypeError):
 
 
 class SolverError(HybridSMMError, RuntimeError):
-    """A numerical solver failed (QP, SQP, Riccati recursion)."""
+    """A numerical solver failed (QP, SQP, Riccati recursion).
+
+    Args:
+        message: what failed and the remedy.
+        result: the solver's result at failure (e.g. the
+            :class:`~hybridsmm.trajopt.SQPResult` of the last iterate), if it has one.
+
+    Attributes:
+        result: the ``result`` given (``None`` if the solver has none).
+    """
+
+    def __init__(self, message: str, result: object | None = None) -> None:
+        super().__init__(message)
+        self.result = result
 
 
 class DataError(HybridSMMError, ValueError):
@@ -73,6 +96,11 @@ class CheckpointError(HybridSMMError, RuntimeError):
 class DifferentiabilityError(HybridSMMError, RuntimeError):
     """A derivative that a term cannot provide was requested (e.g. second derivatives of
     Pinocchio-backed terms, which are first-order differentiable only)."""
+
+
+class MissingDependencyError(HybridSMMError, ImportError):
+    """An optional dependency is not installed; the message names the ``pip install``
+    command that adds it."""
 
 
 class ArtifactExistsError(HybridSMMError, FileExistsError):

@@ -24,7 +24,7 @@ from hybridsmm.control import (
     closed_loop_rk4,
     inverse_dynamics,
 )
-from hybridsmm.exceptions import ShapeError, StructureError
+from hybridsmm.exceptions import ShapeError, StructureError, UnknownNameError
 
 torch.set_num_threads(1)
 
@@ -145,7 +145,7 @@ def test_local_affine_computed_torque_is_exact_on_control_affine_models(arm):
     one = LocalAffineComputedTorque(bent, ref, KP, KD, iterations=1).control(x, 0.2)
     assert not torch.allclose(one, u)  # one step is only the affine approximation
     bb = hs.bbnn(2, 2, hidden=(16, 16))
-    with pytest.raises(ShapeError, match="jacobian"):
+    with pytest.raises(UnknownNameError, match="jacobian"):
         LocalAffineComputedTorque(bb, ref, KP, KD, jacobian="forward")
 
 

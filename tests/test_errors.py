@@ -46,6 +46,32 @@ def test_every_exception_is_a_hybridsmm_error():
     for name in E.__all__:
         assert issubclass(getattr(E, name), E.HybridSMMError)
     assert issubclass(E.ShapeError, ValueError) and issubclass(E.UnknownNameError, LookupError)
+    # the new kinds refine the builtin that callers may already catch
+    assert issubclass(E.InvalidValueError, ValueError)
+    assert issubclass(E.MissingDependencyError, ImportError)
+    assert issubclass(E.ArtifactExistsError, FileExistsError)
+
+
+def test_solver_error_carries_its_result_from_construction():
+    marker = object()
+    err = E.SolverError("it failed", result=marker)
+    assert err.result is marker and str(err) == "it failed"
+    assert E.SolverError("no result").result is None
+
+
+def test_values_and_names_are_not_shape_errors(cartpole):
+    from hybridsmm.control import LocalAffineComputedTorque
+
+    smmc = hs.systems.load("double_pendulum").true_model
+    ref = torch.zeros(3, 4, dtype=D)
+    with pytest.raises(E.UnknownNameError, match="unknown jacobian method 'exact'"):
+        LocalAffineComputedTorque(smmc, ref, 1.0, 1.0, jacobian="exact")
+    with pytest.raises(E.InvalidValueError, match="iterations must be >= 1"):
+        LocalAffineComputedTorque(smmc, ref, 1.0, 1.0, iterations=0)
+    with pytest.raises(E.InvalidValueError, match="kp must be non-negative"):
+        LocalAffineComputedTorque(smmc, ref, -1.0, 1.0)
+    with pytest.raises(E.InvalidValueError, match="periodic=True needs the angle_mask"):
+        hs.smmc(2, 1, periodic=True)
 
 
 # ---------------------------------------------------------------------- shapes and values
@@ -253,3 +279,14 @@ def test_structure_errors():
         hs.bbnn(2, 1).mass_matrix(torch.zeros(2, dtype=D))
     with pytest.raises(E.StructureError, match="build an SMM-C"):
         hs.smm(2, 1).input_matrix(torch.zeros(2, dtype=D))
+
+
+def test_missing_ray_names_the_install_command(monkeypatch, tmp_path):
+    import sys
+
+    from hybridsmm.experiments.sweep import Cell, Study, run_study
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
+    study = Study("s", [Cell("generalization", {"system": "cartpole", "model": "bbnn"})])
+    with pytest.raises(E.MissingDependencyError, match=r"pip install 'hybridsmm\[ray\]'"):
+        run_study(study, tmp_path, executor="ray", progress=False)

@@ -37,7 +37,7 @@ from collections.abc import Callable, Sequence
 import torch
 
 from ..angles import state_difference, wrap_state
-from ..exceptions import ShapeError, StructureError
+from ..exceptions import InvalidValueError, ShapeError, StructureError, UnknownNameError
 from ..models import DynamicsModel, check_inputs
 from .policies import Controller
 
@@ -115,7 +115,7 @@ def _gains(g, nq, name):
     if g.shape != (nq,):
         raise ShapeError(f"{name} has {g.numel()} entries; give a scalar or {nq}")
     if bool((g < 0).any()):
-        raise ShapeError(f"{name} must be non-negative, got {g.tolist()}")
+        raise InvalidValueError(f"{name} must be non-negative, got {g.tolist()}")
     return g
 
 
@@ -214,7 +214,7 @@ def _accel_input_jacobian(model, q, v, u, method, step):
         ap = model.acceleration(q.unsqueeze(-2), v.unsqueeze(-2), u.unsqueeze(-2) + E)
         am = model.acceleration(q.unsqueeze(-2), v.unsqueeze(-2), u.unsqueeze(-2) - E)
         return a, ((ap - am) / (2 * step)).transpose(-1, -2)
-    raise ShapeError(f"unknown jacobian method {method!r}; valid: ['autograd', 'central']")
+    raise UnknownNameError(f"unknown jacobian method {method!r}; valid: ['autograd', 'central']")
 
 
 class LocalAffineComputedTorque(_Tracking):
@@ -255,11 +255,11 @@ class LocalAffineComputedTorque(_Tracking):
                 f"computed torque needs nu >= nq, got nu={model.nu}, nq={model.nq}"
             )
         if jacobian not in ("autograd", "central"):
-            raise ShapeError(
+            raise UnknownNameError(
                 f"unknown jacobian method {jacobian!r}; valid: ['autograd', 'central']"
             )
         if iterations < 1:
-            raise ShapeError(f"iterations must be >= 1, got {iterations}")
+            raise InvalidValueError(f"iterations must be >= 1, got {iterations}")
         super().__init__(model, reference, kp, kd, dt, u_limit, angle_mask)
         self.cond_max, self.iterations = float(cond_max), int(iterations)
         self.jacobian, self.fd_step = jacobian, float(fd_step)

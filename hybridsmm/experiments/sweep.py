@@ -43,7 +43,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import DataError, HybridSMMError, UnknownNameError
+from ..exceptions import DataError, HybridSMMError, MissingDependencyError, UnknownNameError
 from .artifacts import ResultStore
 
 __all__ = [
@@ -301,7 +301,9 @@ def _run_ray(cells, results_dir, workers, address, bar):
     try:
         import ray
     except ImportError as err:
-        raise UnknownNameError("the Ray executor needs Ray: pip install 'hybridsmm[ray]'") from err
+        raise MissingDependencyError(
+            "the Ray executor needs Ray: pip install 'hybridsmm[ray]'"
+        ) from err
     started = False
     if not ray.is_initialized():
         if address:

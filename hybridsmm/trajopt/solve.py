@@ -85,13 +85,12 @@ def solve_trajectory(
     x, u = nlp.unpack(result.z)
     result = dataclasses.replace(result, x=x, u=u, method=nlp.name)
     if raise_later and not result.success:
-        err = SolverError(
+        raise SolverError(
             f"trajectory optimisation ({nlp.name}) failed with status {result.status.value} "
             f"after {result.iterations} iterations ({result.message}; kkt="
             f"{result.kkt_residual:.2e}, max defect={result.max_defect():.2e}). Try another "
             "initial guess, more iterations, or check that the goal is reachable within the "
-            "input bounds."
+            "input bounds.",
+            result=result,
         )
-        err.result = result
-        raise err
     return result
