@@ -21,16 +21,6 @@ from hybridsmm.exceptions import DataError
 torch.set_num_threads(1)
 
 
-@pytest.fixture(scope="module")
-def cartpole():
-    return hs.systems.load("cartpole")
-
-
-@pytest.fixture(scope="module")
-def furuta():
-    return hs.systems.load("furuta", "friction")
-
-
 def _rk4(f, x, u, h):
     k1 = f(x, u)
     k2 = f(x + h / 2 * k1, u)
@@ -95,9 +85,9 @@ def test_reproducible_nested_and_independent_streams(cartpole):
     assert data.paper_test_size("double_cartpole") == 65536
 
 
-def test_full_test_set_is_fast(furuta):
+def test_full_test_set_is_fast(furuta_friction):
     t0 = time.perf_counter()
-    ds = data.paper_test_set(furuta)
+    ds = data.paper_test_set(furuta_friction)
     assert len(ds) == 32768
     assert time.perf_counter() - t0 < 15.0  # batched RK4: ~0.3 s on one core
 
@@ -151,12 +141,12 @@ def test_save_load_round_trip(tmp_path, cartpole):
     assert len(data.load_dataset(path)) == 5
 
 
-def test_load_rejects_mismatch_and_corruption(tmp_path, cartpole, furuta):
+def test_load_rejects_mismatch_and_corruption(tmp_path, cartpole, furuta_friction):
     path = data.save_dataset(data.sample_transitions(cartpole, 20), tmp_path / "d.npz")
     with pytest.raises(DataError, match="dt=0.05 s differs from the expected dt=0.01"):
         data.load_dataset(path, dt=0.01)
     with pytest.raises(DataError, match="generated for system 'cartpole'.*'furuta'"):
-        data.load_dataset(path, system=furuta)
+        data.load_dataset(path, system=furuta_friction)
     with pytest.raises(DataError, match="variant 'paper'.*'friction'"):
         data.load_dataset(path, system=hs.systems.load("cartpole", "friction"))
     corrupt = tmp_path / "c.npz"
@@ -178,10 +168,10 @@ def test_load_rejects_mismatch_and_corruption(tmp_path, cartpole, furuta):
         data.load_dataset(nan)
 
 
-def test_trajectories(tmp_path, furuta):
-    tj = data.sample_trajectories(furuta, 3, 10, seed=0)
+def test_trajectories(tmp_path, furuta_friction):
+    tj = data.sample_trajectories(furuta_friction, 3, 10, seed=0)
     assert tj.x.shape == (3, 11, 4) and tj.u.shape == (3, 10, 1) and tj.horizon == 10
-    step = furuta.discrete(0.05)
+    step = furuta_friction.discrete(0.05)
     with torch.no_grad():
         nxt = step.step(tj.x[:, :-1].reshape(-1, 4), tj.u.reshape(-1, 1)).reshape(3, 10, 4)
     assert torch.allclose(nxt, tj.x[:, 1:], atol=1e-12)
@@ -189,7 +179,7 @@ def test_trajectories(tmp_path, furuta):
     assert len(tr) == 30
     assert torch.allclose(
         hs.state_difference(
-            tr.x_next, tj.x[:, 1:].transpose(0, 1).reshape(-1, 4), furuta.angle_mask
+            tr.x_next, tj.x[:, 1:].transpose(0, 1).reshape(-1, 4), furuta_friction.angle_mask
         ),
         torch.zeros(30, 4, dtype=torch.float64),
         atol=1e-12,
@@ -199,7 +189,7 @@ def test_trajectories(tmp_path, furuta):
     with pytest.raises(DataError, match="window length"):
         tj.windows(11)
     given = data.sample_trajectories(
-        furuta,
+        furuta_friction,
         2,
         5,
         controls=torch.ones(5, 1, dtype=torch.float64),
@@ -208,7 +198,7 @@ def test_trajectories(tmp_path, furuta):
     assert torch.equal(given.u, torch.ones(2, 5, 1, dtype=torch.float64)) and torch.equal(
         given.x[:, 0], torch.zeros(2, 4, dtype=torch.float64)
     )
-    back = data.load_dataset(data.save_dataset(tj, tmp_path / "t.npz"), system=furuta)
+    back = data.load_dataset(data.save_dataset(tj, tmp_path / "t.npz"), system=furuta_friction)
     assert isinstance(back, data.TrajectoryDataset) and torch.equal(back.x, tj.x)
     tr_split, va_split = data.train_val_split(tj, 0.34)
     assert (len(tr_split), len(va_split)) == (2, 1)

@@ -75,11 +75,6 @@ def test_values_and_names_are_not_shape_errors(cartpole):
 
 
 # ---------------------------------------------------------------------- shapes and values
-@pytest.fixture(scope="module")
-def cartpole():
-    return hs.systems.load("cartpole")
-
-
 def test_wrong_shapes(cartpole):
     m = cartpole.true_model
     x, u = torch.zeros(4, dtype=D), torch.zeros(1, dtype=D)

@@ -34,11 +34,6 @@ def _same(a, b) -> bool:
 
 
 @pytest.fixture(scope="module")
-def furuta():
-    return hs.systems.load("furuta")
-
-
-@pytest.fixture(scope="module")
 def split(furuta):
     return data.train_val_split(data.sample_transitions(furuta, 160, seed=0))
 
