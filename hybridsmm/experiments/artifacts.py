@@ -11,6 +11,7 @@ reader.
   :func:`load_results`), or a sweep cell's record ``{"cell": ..., "result": ...,
   "elapsed_s": ...}`` kept by a :class:`ResultStore` under ``ROOT/<kind>/<cell id>.json``
   (:meth:`~ResultStore.has`, :meth:`~ResultStore.put`, :meth:`~ResultStore.records`).
+* **Figures** (``.png``): :func:`save_figure`.
   :func:`record_params` and :func:`record_value` read either form; every quantity has one
   key name (:data:`QUANTITIES`).
 
@@ -43,6 +44,7 @@ __all__ = [
     "record_params",
     "record_value",
     "ResultStore",
+    "save_figure",
 ]
 
 _log = logging.getLogger(__name__)
@@ -194,6 +196,29 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
             f"weights in {path} do not match a {kind!r} model of {system.name}: {err}"
         ) from err
     return model.double().eval()
+
+
+# ------------------------------------------------------------------ figures
+def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> Path:
+    """Write a Matplotlib figure as PNG atomically and close it.
+
+    Args:
+        fig: the ``matplotlib.figure.Figure``.
+        path: the PNG file.
+        dpi: resolution.
+
+    Returns:
+        ``path``.
+    """
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    try:
+        with atomic_write(path) as fh:
+            fig.savefig(fh, format="png", dpi=dpi)
+    finally:
+        plt.close(fig)
+    return path
 
 
 # ------------------------------------------------------------------ result records

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..exceptions import DataError
 from ..io import atomic_write
-from .artifacts import ResultStore, record_params, record_value
+from .artifacts import ResultStore, record_params, record_value, save_figure
 
 __all__ = [
     "load_records",
@@ -168,11 +168,7 @@ def plot_fig2(
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    with atomic_write(path) as fh:
-        fig.savefig(fh, format="png", dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def _fmt(stat) -> str:

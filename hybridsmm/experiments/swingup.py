@@ -32,10 +32,9 @@ import torch
 from ..control import TVLQR_GRID, tvlqr_grid_search
 from ..exceptions import CheckpointError, UnknownNameError
 from ..integrators import RK4
-from ..io import atomic_write
 from ..systems import load as load_system
 from ..trajopt import SQPOptions, TrajectoryProblem, solve_trajectory
-from .artifacts import load_trained_model, model_weights_path
+from .artifacts import load_trained_model, model_weights_path, save_figure
 
 __all__ = [
     "GRIDS",
@@ -214,11 +213,7 @@ def plot_swingup(result: dict, path: str | os.PathLike) -> Path:
     cfg = result["config"]
     fig.suptitle(f"{cfg['system']} swing-up, model {cfg['model']}: J = {result['J']}")
     fig.tight_layout()
-    path = Path(path)
-    with atomic_write(path) as fh:
-        fig.savefig(fh, format="png", dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def run_cell(
