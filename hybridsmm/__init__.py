@@ -22,10 +22,13 @@ from .angles import state_difference, wrap_state, wrap_to_pi
 from .builders import MODEL_KINDS, bbnn, build_model, from_urdf, smm, smmc
 from .data import TransitionDataset, sample_transitions
 from .exceptions import (
+    ArtifactExistsError,
     CheckpointError,
     DataError,
     DifferentiabilityError,
     HybridSMMError,
+    InvalidValueError,
+    MissingDependencyError,
     NonFiniteError,
     NotPositiveDefiniteError,
     ShapeError,
@@ -90,4 +93,7 @@ __all__ = [
     "DataError",
     "CheckpointError",
     "DifferentiabilityError",
+    "InvalidValueError",
+    "MissingDependencyError",
+    "ArtifactExistsError",
 ]

@@ -181,7 +181,7 @@ def test_table1_cli_options_edit_the_preset(monkeypatch):
     monkeypatch.setattr(sweep, "run_study", lambda study, *a, **k: seen.setdefault("s", study))
     monkeypatch.setattr(report, "load_records", lambda *a, **k: [])
     monkeypatch.setattr(report, "swingup_table", lambda records: {})
-    monkeypatch.setattr(report, "_table1_markdown", lambda table: "")
+    monkeypatch.setattr(report, "table1_markdown", lambda table: "")
     argv = ["table1", "--systems", "cartpole", "--seeds", "2", "--n-train", "1024"]
     assert cli.main([*argv, "--epochs", "200", "--grid", "tiny", "--quick"]) == 0
     cells = seen.pop("s").cells

@@ -19,8 +19,9 @@ A study is described in a small TOML file::
     seeds = [0]
     n_train = 1024
 
-Every cell runs as its own job and writes ``RESULTS/<kind>/<cell id>.json`` atomically
-(temporary file + :func:`os.replace`). Cells whose JSON is already there are skipped, so a
+Every cell runs as its own job and its record is kept in the study's
+:class:`~hybridsmm.experiments.artifacts.ResultStore`, ``RESULTS/<kind>/<cell id>.json``
+(written atomically). Cells whose JSON is already there are skipped, so a
 study killed half-way resumes by re-running the same command. Executors: local processes
 (default, one per core) and Ray (``pip install hybridsmm[ray]``; ``--executor ray
 --address ...``), which produce the same JSON.
@@ -42,7 +43,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import DataError, HybridSMMError, UnknownNameError
+from ..exceptions import DataError, HybridSMMError, MissingDependencyError, UnknownNameError
+from .artifacts import ResultStore
 
 __all__ = [
     "Cell",
@@ -175,8 +177,9 @@ def load_study(source: str | os.PathLike, edit: Callable[[dict], dict] | None = 
 
 
 def cell_path(results_dir: str | os.PathLike, cell: Cell) -> Path:
-    """Where a cell's JSON result lives."""
-    return Path(results_dir) / cell.kind / f"{cell.id}.json"
+    """Where a cell's JSON result lives (:meth:`ResultStore.path
+    <hybridsmm.experiments.artifacts.ResultStore.path>`)."""
+    return ResultStore(results_dir).path(cell)
 
 
 def _resolve(kind: str) -> Callable[..., dict]:
@@ -188,16 +191,6 @@ def _resolve(kind: str) -> Callable[..., dict]:
         ) from None
     module, func = target.split(":")
     return getattr(importlib.import_module(module), func)
-
-
-def _write_atomic(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as fh:
-        json.dump(payload, fh, indent=2, sort_keys=True)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def compute_cell(kind: str, params: dict, results_dir: str) -> dict:
@@ -225,20 +218,8 @@ def compute_cell(kind: str, params: dict, results_dir: str) -> dict:
 def run_cell(kind: str, params: dict, results_dir: str) -> dict:
     """:func:`compute_cell`, then write the record atomically to :func:`cell_path`."""
     record = compute_cell(kind, params, results_dir)
-    _write_atomic(cell_path(results_dir, Cell(kind, params)), record)
+    ResultStore(results_dir).put(Cell(kind, params), record)
     return record
-
-
-def _done(results_dir: Path, cell: Cell) -> bool:
-    p = cell_path(results_dir, cell)
-    if not p.is_file():
-        return False
-    try:
-        json.loads(p.read_text())["result"]
-    except (ValueError, KeyError):
-        _log.warning("ignoring unreadable result %s; the cell will be re-run", p)
-        return False
-    return True
 
 
 def _order(cells: Iterable[Cell]) -> list[Cell]:
@@ -275,7 +256,8 @@ def run_study(
     if executor not in EXECUTORS:
         raise UnknownNameError(f"unknown executor {executor!r}; valid: {list(EXECUTORS)}")
     results_dir = Path(results_dir)
-    todo = [c for c in _order(study.cells) if not _done(results_dir, c)]
+    store = ResultStore(results_dir)
+    todo = [c for c in _order(study.cells) if not store.has(c)]
     skipped = len(study.cells) - len(todo)
     _log.info("study %s: %d cells, %d already done", study.name, len(study.cells), skipped)
     workers = workers or os.cpu_count() or 1
@@ -327,7 +309,9 @@ def _run_ray(cells, results_dir, workers, address, bar):
     try:
         import ray
     except ImportError as err:
-        raise UnknownNameError("the Ray executor needs Ray: pip install 'hybridsmm[ray]'") from err
+        raise MissingDependencyError(
+            "the Ray executor needs Ray: pip install 'hybridsmm[ray]'"
+        ) from err
     started = False
     if not ray.is_initialized():
         if address:
@@ -345,7 +329,7 @@ def _run_ray(cells, results_dir, workers, address, bar):
             cell = refs[ready[0]]
             try:
                 record = ray.get(ready[0])
-                _write_atomic(cell_path(results_dir, cell), record)  # written by the driver
+                ResultStore(results_dir).put(cell, record)  # written by the driver
             except Exception as err:
                 failures.append((cell, err))
             bar.update()
@@ -353,37 +337,3 @@ def _run_ray(cells, results_dir, workers, address, bar):
         if started:
             ray.shutdown()
     return failures
-
-
-def _run_cli(args) -> int:
-    study = load_study(args.study)
-    counts = run_study(
-        study,
-        args.results,
-        executor=args.executor,
-        workers=args.workers,
-        address=args.address,
-        progress=not args.no_progress,
-    )
-    print(json.dumps({"study": study.name, "results": str(args.results), **counts}))
-    if args.report:
-        from .report import write_report
-
-        for k, v in write_report(args.results).items():
-            print(f"{k}: {v}")
-    return 0
-
-
-def add_parser(subparsers) -> None:
-    """Register ``hybridsmm sweep``."""
-    p = subparsers.add_parser(
-        "sweep", help="run a study (TOML file or preset) cell by cell, resuming where it stopped"
-    )
-    p.add_argument("study", help=f"TOML file or preset name {list(PRESETS)}")
-    p.add_argument("--results", default="results", help="output folder (default: results)")
-    p.add_argument("--executor", choices=EXECUTORS, default="local")
-    p.add_argument("--workers", type=int, default=None, help="parallel jobs (default: cores)")
-    p.add_argument("--address", default=None, help="Ray cluster address (executor ray)")
-    p.add_argument("--report", action="store_true", help="write Fig. 2, Table 1 and summary")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_run_cli)

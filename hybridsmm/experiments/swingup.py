@@ -21,8 +21,6 @@ table beside the paper's.
 
 from __future__ import annotations
 
-import argparse
-import json
 import logging
 import os
 import time
@@ -33,22 +31,19 @@ import numpy as np
 import torch
 
 from .. import protocol
-from ..builders import build_model
 from ..exceptions import CheckpointError, UnknownNameError
 from ..integrators import RK4
 from ..systems import load as load_system
 from ..trajopt import SQPOptions, TrajectoryProblem, solve_trajectory
+from .artifacts import load_trained_model, model_weights_path, save_figure
 from .tvlqr_grid import tvlqr_grid_search
 
 __all__ = [
     "GRIDS",
     "SWINGUP_SYSTEMS",
-    "load_trained_model",
-    "model_weights_path",
     "run_swingup",
     "run_cell",
     "plot_swingup",
-    "add_parser",
 ]
 
 _log = logging.getLogger(__name__)
@@ -59,73 +54,6 @@ SWINGUP_SYSTEMS = protocol.TABLE1_SYSTEMS
 #: TVLQR weight grids by name (:data:`hybridsmm.protocol.TVLQR_GRIDS`): ``"paper"`` (486
 #: combinations), ``"small"`` and ``"tiny"`` for quick runs
 GRIDS = protocol.TVLQR_GRIDS
-
-
-def model_weights_path(
-    results_dir: str | os.PathLike,
-    system: str,
-    model: str,
-    n_train: int,
-    seed: int,
-    periodic: bool = False,
-) -> Path:
-    """Where the sweep keeps a trained model's weights (periodic-input models apart)."""
-    kind = f"{model}_periodic" if periodic else model
-    return Path(results_dir) / "models" / f"{system}_{kind}_{int(n_train)}_{int(seed)}.pt"
-
-
-def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: bool | None = None):
-    """Build a model of ``kind`` for ``system`` and load weights saved by the experiments.
-
-    Loading uses ``torch.load(weights_only=True)``: no code runs on load. The architecture
-    options saved with the weights (``periodic``) are applied; files without them are the
-    default architecture.
-
-    Args:
-        kind: model kind; system: the :class:`~hybridsmm.systems.System`; path: the file.
-        periodic: if given, the file must hold a model with that ``periodic`` option.
-
-    Raises:
-        CheckpointError: missing, corrupt, or not matching the model.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"model weights {path} not found; train the model first")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:
-        raise CheckpointError(f"cannot read model weights {path}: {err}") from err
-    build = blob.get("build", {}) if isinstance(blob, dict) else {}
-    if not isinstance(build, dict):
-        raise CheckpointError(f"weights in {path} have a malformed 'build' entry: {build!r}")
-    if build.get("kind", kind) != kind:
-        raise CheckpointError(
-            f"weights in {path} are of a {build['kind']!r} model, not {kind!r}; pass "
-            f"--model {build['kind']}"
-        )
-    saved_periodic = bool(build.get("periodic", False))
-    if periodic is not None and saved_periodic != bool(periodic):
-        raise CheckpointError(
-            f"weights {path} have periodic={saved_periodic}, but periodic={bool(periodic)} "
-            "was asked for; remove the file to retrain"
-        )
-    hidden = build.get("hidden")
-    model = build_model(
-        kind,
-        system,
-        hidden=tuple(hidden) if hidden else None,
-        periodic=saved_periodic,
-    )
-    state = blob.get("model", blob) if isinstance(blob, dict) else blob
-    if isinstance(state, dict) and "model_state" in state:
-        state = state["model_state"]
-    try:
-        model.load_state_dict(state)
-    except (RuntimeError, TypeError, AttributeError) as err:
-        raise CheckpointError(
-            f"weights in {path} do not match a {kind!r} model of {system.name}: {err}"
-        ) from err
-    return model.double().eval()
 
 
 def run_swingup(
@@ -284,11 +212,7 @@ def plot_swingup(result: dict, path: str | os.PathLike) -> Path:
     cfg = result["config"]
     fig.suptitle(f"{cfg['system']} swing-up, model {cfg['model']}: J = {result['J']}")
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
 
 
 def run_cell(
@@ -343,108 +267,3 @@ def run_cell(
     )
     res["config"].update({"seed": seed, "n_train": n_train, "periodic": bool(periodic)})
     return res
-
-
-def _run_cli(args: argparse.Namespace) -> int:
-    res = run_swingup(
-        args.system,
-        args.model,
-        args.checkpoint,
-        method=args.method,
-        grid=args.grid,
-        switch_radius=args.switch_radius,
-        workers=args.workers,
-        progress=not args.no_progress,
-    )
-    out = {k: res[k] for k in ("J", "final_distance", "best_weights", "solver", "timings")}
-    print(json.dumps(out, indent=2))
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(str(args.json) + ".tmp")
-        tmp.write_text(json.dumps(res, indent=2))
-        os.replace(tmp, args.json)
-        print(f"wrote {args.json}")
-    if args.plot:
-        print(f"wrote {plot_swingup(res, args.plot)}")
-    return 0 if res["solver"]["success"] else 1
-
-
-def _table1_edit(args: argparse.Namespace):
-    """The ``hybridsmm table1`` options as an edit of the preset's tables: ``--systems``
-    filters, ``--seeds`` sets ``range(seeds)``, ``--epochs``/``--n-test``/``--grid`` replace
-    their values in every table, ``--n-train`` the size of the main row (the first table of
-    each kind) and ``--quick`` drops the extra rows (the later tables)."""
-
-    def edit(data: dict) -> dict:
-        for kind, size_key in (("generalization", "sizes"), ("swingup", "n_train")):
-            if kind not in data:
-                continue
-            tables = data[kind] if isinstance(data[kind], list) else [data[kind]]
-            kept = []
-            for i, table in enumerate(tables[:1] if args.quick else tables):
-                t = dict(table)
-                if args.systems is not None:
-                    t["systems"] = [s for s in t.get("systems", []) if s in args.systems]
-                    if not t["systems"]:
-                        continue
-                if args.seeds is not None:
-                    t["seeds"] = list(range(args.seeds))
-                if i == 0 and args.n_train is not None:
-                    t[size_key] = [args.n_train] if size_key == "sizes" else args.n_train
-                for key, value in (("epochs", args.epochs), ("n_test", args.n_test)):
-                    if value is not None:
-                        t[key] = value
-                if kind == "swingup" and args.grid is not None:
-                    t["grid"] = args.grid
-                kept.append(t)
-            data[kind] = kept
-        return data
-
-    return edit
-
-
-def _table1_cli(args: argparse.Namespace) -> int:
-    from .report import _table1_markdown, load_records, swingup_table
-    from .sweep import load_study, run_study
-
-    study = load_study(args.preset, edit=_table1_edit(args))
-    run_study(study, args.results, workers=args.workers, progress=not args.no_progress)
-    print(_table1_markdown(swingup_table(load_records(args.results, "swingup"))))
-    return 0
-
-
-def add_parser(subparsers) -> None:
-    """Register ``hybridsmm swingup`` and ``hybridsmm table1``."""
-    p = subparsers.add_parser(
-        "swingup", help="plan a swing-up on a model, track it on the true system"
-    )
-    p.add_argument("--system", choices=SWINGUP_SYSTEMS, default="cartpole")
-    p.add_argument("--model", default="true", help="model kind (true, smmc, bbnn, ...)")
-    p.add_argument("--checkpoint", default=None, help="weights of the trained model")
-    p.add_argument("--method", choices=("rk4_shooting", "hermite_simpson"), default="rk4_shooting")
-    p.add_argument("--grid", choices=sorted(GRIDS), default="paper")
-    p.add_argument("--switch-radius", type=float, default=None)
-    p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--json", default=None, help="write the full result here")
-    p.add_argument("--plot", default=None, help="PNG of nominal vs realised trajectories")
-    p.add_argument("--no-progress", action="store_true")
-    p.set_defaults(func=_run_cli)
-
-    t = subparsers.add_parser(
-        "table1",
-        help="train models and assemble the paper's Table 1 (a sweep preset, default table1)",
-    )
-    t.add_argument("--preset", default="table1", help="study preset or TOML file (default: table1)")
-    t.add_argument("--results", default="results/table1")
-    t.add_argument(
-        "--systems", nargs="+", choices=SWINGUP_SYSTEMS, default=None, help="keep only these"
-    )
-    t.add_argument("--seeds", type=int, default=None, help="seeds 0..SEEDS-1 (preset: 5)")
-    t.add_argument("--n-train", type=int, default=None, help="main row's N (preset: 8192)")
-    t.add_argument("--epochs", type=int, default=None, help="preset: 2000")
-    t.add_argument("--n-test", type=int, default=None, help="preset: 4096")
-    t.add_argument("--grid", choices=sorted(GRIDS), default=None, help="preset: paper")
-    t.add_argument("--workers", type=int, default=None)
-    t.add_argument("--quick", action="store_true", help="only the main row (no BBNN-32768)")
-    t.add_argument("--no-progress", action="store_true")
-    t.set_defaults(func=_table1_cli)
