@@ -27,7 +27,7 @@ from .integrators import RK4, Euler, Integrator, SemiImplicitEuler, make_integra
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 from .pinocchio_bridge import PinocchioRobot
 from .systems import System
-from .training import Trainer, TrainingConfig
+from .training import BatchedTrainer, Ensemble, Trainer, TrainingConfig, train_ensemble
 
 __version__ = "0.1.0"
 
@@ -43,6 +43,9 @@ __all__ = [
     "testing",
     "TrainingConfig",
     "Trainer",
+    "BatchedTrainer",
+    "Ensemble",
+    "train_ensemble",
     "TransitionDataset",
     "sample_transitions",
     "System",
@@ -77,4 +80,5 @@ __all__ = [
     "DataError",
     "CheckpointError",
     "DifferentiabilityError",
+    "BatchingError",
 ]

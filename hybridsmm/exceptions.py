@@ -17,6 +17,7 @@ __all__ = [
     "DataError",
     "CheckpointError",
     "DifferentiabilityError",
+    "BatchingError",
 ]
 
 
@@ -72,3 +73,8 @@ class CheckpointError(HybridSMMError, RuntimeError):
 class DifferentiabilityError(HybridSMMError, RuntimeError):
     """A derivative that a term cannot provide was requested (e.g. second derivatives of
     Pinocchio-backed terms, which are first-order differentiable only)."""
+
+
+class BatchingError(HybridSMMError, ValueError):
+    """Models cannot be trained together as one vectorised batch (different architectures,
+    data sizes or configs, Pinocchio-backed terms); train them one at a time instead."""

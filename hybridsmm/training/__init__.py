@@ -26,10 +26,28 @@ fingerprint of the data. A resumed run reproduces the uninterrupted one bit for 
 >>> from hybridsmm.training import Trainer, TrainingConfig
 >>> result = Trainer(model, TrainingConfig(epochs=500, seed=0)).fit(train, val)  # doctest: +SKIP
 >>> result.best_val_loss, result.best_epoch, result.stopped_early               # doctest: +SKIP
+
+:class:`BatchedTrainer` trains many independent models of one architecture (each with its
+own data, seed, optimiser state and early stopping) as one vectorised computation, with
+results equal to training each alone; :func:`train_ensemble` uses it to give an
+:class:`Ensemble` whose predictions have a mean and a spread.
 """
 
+from .batched import BatchedTrainer
 from .checkpoint import read_checkpoint
 from .config import TrainingConfig, TrainingConfigError, TrainingResult
+from .ensemble import Ensemble, EnsemblePrediction, pool_predictions, train_ensemble
 from .trainer import Trainer
 
-__all__ = ["TrainingConfig", "TrainingResult", "Trainer", "TrainingConfigError", "read_checkpoint"]
+__all__ = [
+    "TrainingConfig",
+    "TrainingResult",
+    "Trainer",
+    "BatchedTrainer",
+    "Ensemble",
+    "EnsemblePrediction",
+    "train_ensemble",
+    "pool_predictions",
+    "TrainingConfigError",
+    "read_checkpoint",
+]
