@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import sys
 import time
 
 import torch
@@ -118,4 +119,4 @@ def main() -> None:
 if __name__ == "__main__":
     start = time.perf_counter()
     main()
-    print(f"total {time.perf_counter() - start:.1f} s")
+    print(f"total {time.perf_counter() - start:.1f} s", file=sys.stderr)

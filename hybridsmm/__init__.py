@@ -11,6 +11,7 @@ from .angles import state_difference, wrap_state, wrap_to_pi
 from .builders import MODEL_KINDS, bbnn, build_model, from_urdf, paper_widths, smm, smmc
 from .data import TransitionDataset, sample_transitions
 from .exceptions import (
+    BatchingError,
     CheckpointError,
     DataError,
     DifferentiabilityError,
