@@ -28,7 +28,7 @@ from hybridsmm.training import (
     pool_predictions,
     train_ensemble,
 )
-from hybridsmm.training.batched import _clip_, _StackedAdamW
+from hybridsmm.training._stacked_optim import StackedAdamW, clip_grad_norm_rows_
 
 torch.set_num_threads(1)
 
@@ -176,7 +176,7 @@ def test_stacked_adamw_equals_torch_per_row():
     params = [torch.randn(2, *s, dtype=torch.float64) for s in shapes]
     refs = [[p[r].clone().requires_grad_() for p in params] for r in range(2)]
     opts = [torch.optim.AdamW(ps, lr=1e-2, weight_decay=1e-2, amsgrad=True) for ps in refs]
-    stacked = _StackedAdamW(params, weight_decay=1e-2, amsgrad=True)
+    stacked = StackedAdamW(params, weight_decay=1e-2, amsgrad=True)
     for it, ok in enumerate([[True, True], [True, False], [True, True], [False, True]]):
         grads = [torch.randn_like(p) for p in params]
         lr = 1e-2 if it < 2 else 5e-3
@@ -211,7 +211,7 @@ def test_clip_per_row_equals_clip_grad_norm():
             p.grad = g[r].clone()
         norm = torch.nn.utils.clip_grad_norm_(ps, 5.0, foreach=True)
         expect.append(([p.grad for p in ps], bool(torch.isfinite(norm))))
-    ok = _clip_(grads, 5.0)
+    ok = clip_grad_norm_rows_(grads, 5.0)
     assert ok.tolist() == [e[1] for e in expect] == [True, True, False]
     for r in range(2):
         for g, e in zip(grads, expect[r][0], strict=True):
