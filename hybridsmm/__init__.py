@@ -23,6 +23,7 @@ from .builders import MODEL_KINDS, bbnn, build_model, from_urdf, smm, smmc
 from .data import TransitionDataset, sample_transitions
 from .exceptions import (
     ArtifactExistsError,
+    BatchingError,
     CheckpointError,
     DataError,
     DifferentiabilityError,
@@ -42,7 +43,7 @@ from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 from .pinocchio_bridge import PinocchioRobot
 from .protocol import paper_widths
 from .systems import System
-from .training import Trainer, TrainingConfig
+from .training import BatchedTrainer, Ensemble, Trainer, TrainingConfig, train_ensemble
 
 __version__ = "0.1.0"
 
@@ -59,6 +60,9 @@ __all__ = [
     "testing",
     "TrainingConfig",
     "Trainer",
+    "BatchedTrainer",
+    "Ensemble",
+    "train_ensemble",
     "TransitionDataset",
     "sample_transitions",
     "System",
@@ -96,4 +100,5 @@ __all__ = [
     "InvalidValueError",
     "MissingDependencyError",
     "ArtifactExistsError",
+    "BatchingError",
 ]

@@ -20,6 +20,7 @@ __all__ = [
     "DifferentiabilityError",
     "MissingDependencyError",
     "ArtifactExistsError",
+    "BatchingError",
 ]
 
 
@@ -105,3 +106,8 @@ class MissingDependencyError(HybridSMMError, ImportError):
 
 class ArtifactExistsError(HybridSMMError, FileExistsError):
     """A file would be overwritten although overwriting was not asked for."""
+
+
+class BatchingError(HybridSMMError, ValueError):
+    """Models cannot be trained together as one vectorised batch (different architectures,
+    data sizes or configs, Pinocchio-backed terms); train them one at a time instead."""
