@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from ..exceptions import ShapeError, UnknownNameError
+from ..exceptions import NonFiniteError, ShapeError, UnknownNameError
 
 ACTIVATIONS = ("tanh", "softplus", "sigmoid", "relu")
 
@@ -65,6 +65,13 @@ class MLP(nn.Module):
             :math:`2\\pi`-periodic in it (smooth across :math:`\\pm\\pi`, unlike wrapping).
             The Jacobian and gradient methods return derivatives with respect to ``x``
             itself (the embedding's chain rule included).
+
+    Normalisation (:meth:`set_normalization`, identity until set): the network computes
+    :math:`y = s_y \\odot \\mathrm{net}\\big((x - \\mu_x) / s_x\\big)` with fixed buffers
+    :math:`\\mu_x, s_x` (inputs; periodic inputs are never shifted or scaled) and :math:`s_y`
+    (outputs), saved in the ``state_dict``. :func:`hybridsmm.scaling.calibrate` sets them from
+    the training data, so that the weights see inputs and outputs of order one whatever the
+    units of the data.
     """
 
     def __init__(
@@ -103,6 +110,83 @@ class MLP(nn.Module):
         if zero_last:
             nn.init.zeros_(self.layers[-1].weight)
             nn.init.zeros_(self.layers[-1].bias)
+        self.register_buffer("in_shift", torch.zeros(in_features))
+        self.register_buffer("in_scale", torch.ones(in_features))
+        self.register_buffer("out_scale", torch.ones(out_features))
+        self._normalized = False  # identity buffers: skip the two elementwise operations
+
+    # ------------------------------------------------------------------ normalisation
+    def set_normalization(
+        self,
+        in_shift: torch.Tensor | None = None,
+        in_scale: torch.Tensor | None = None,
+        out_scale: torch.Tensor | None = None,
+    ) -> None:
+        """Set the fixed input shift/scale ``(in_features,)`` and output scale ``(out_features,)``.
+
+        ``None`` leaves a buffer unchanged. Periodic inputs keep shift 0 and scale 1 (their
+        embedding is already of order one).
+
+        Raises:
+            ShapeError: a wrong shape.
+            NonFiniteError: a non-finite value, or a scale that is not positive.
+        """
+        per = torch.tensor(self.periodic, dtype=torch.bool)
+        for name, value, size in (
+            ("in_shift", in_shift, self.in_features),
+            ("in_scale", in_scale, self.in_features),
+            ("out_scale", out_scale, self.out_features),
+        ):
+            if value is None:
+                continue
+            value = torch.as_tensor(value, dtype=getattr(self, name).dtype).detach().reshape(-1)
+            if value.numel() != size:
+                raise ShapeError(f"{name} has {value.numel()} entries, expected {size}")
+            if not bool(torch.isfinite(value).all()) or (
+                name != "in_shift" and not bool((value > 0).all())
+            ):
+                raise NonFiniteError(
+                    f"{name} must be finite{'' if name == 'in_shift' else ' and positive'}, "
+                    f"got {value.tolist()}; check the data the scales were computed from"
+                )
+            if name != "out_scale":
+                value = torch.where(
+                    per,
+                    torch.zeros_like(value) if name == "in_shift" else torch.ones_like(value),
+                    value,
+                )
+            getattr(self, name).copy_(value)
+        self._refresh_normalized()
+
+    @property
+    def is_normalized(self) -> bool:
+        """Whether any normalisation buffer differs from the identity."""
+        return self._normalized
+
+    def _refresh_normalized(self) -> None:
+        self._normalized = bool(
+            (self.in_shift != 0).any() or (self.in_scale != 1).any() or (self.out_scale != 1).any()
+        )
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # weights saved before the normalisation buffers existed load as the identity
+        for name in ("in_shift", "in_scale", "out_scale"):
+            state_dict.setdefault(
+                prefix + name,
+                getattr(self, name).detach().clone().fill_(0.0 if name == "in_shift" else 1.0),
+            )
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self._refresh_normalized()
+
+    def _apply(self, fn, *args, **kwargs):
+        out = super()._apply(fn, *args, **kwargs)
+        self._refresh_normalized()
+        return out
+
+    def _normalize_in(self, x: torch.Tensor) -> torch.Tensor:
+        if not self._normalized:
+            return x
+        return (x - self.in_shift.to(x.dtype)) / self.in_scale.to(x.dtype)
 
     def _embed(self, x: torch.Tensor) -> torch.Tensor:
         """First-layer features ``(..., in + n_periodic)`` of inputs ``x (..., in)``."""
@@ -136,10 +220,11 @@ class MLP(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(..., in_features) -> (..., out_features)``."""
-        h = self._embed(x)
+        h = self._embed(self._normalize_in(x))
         for layer in self.layers[:-1]:
             h, _ = _act(self.activation, layer(h))
-        return self.layers[-1](h)
+        y = self.layers[-1](h)
+        return y * self.out_scale.to(y.dtype) if self._normalized else y
 
     def forward_jacobian(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Output and input Jacobian.
@@ -161,6 +246,13 @@ class MLP(nn.Module):
         Returns:
             ``y (..., out)`` and ``Jᵀ (..., in, out)``.
         """
+        if self._normalized:
+            y, Jt = self._forward_jacobian_t(self._normalize_in(x))
+            so, si = self.out_scale.to(y.dtype), self.in_scale.to(y.dtype)
+            return y * so, Jt * (so / si.unsqueeze(-1))
+        return self._forward_jacobian_t(x)
+
+    def _forward_jacobian_t(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self._embed(x)
         Jt = None  # None: not started (the first layer applies the embedding's Jacobian)
         for layer in self.layers[:-1]:
@@ -192,6 +284,13 @@ class MLP(nn.Module):
                 f"forward_gradient needs a scalar network, out_features={self.out_features}; "
                 "use forward_jacobian"
             )
+        if self._normalized:
+            y, g = self._forward_gradient(self._normalize_in(x))
+            so, si = self.out_scale.to(y.dtype), self.in_scale.to(y.dtype)
+            return y * so, g * (so / si)
+        return self._forward_gradient(x)
+
+    def _forward_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h, slopes = self._embed(x), []
         for layer in self.layers[:-1]:
             h, dh = _act(self.activation, layer(h))

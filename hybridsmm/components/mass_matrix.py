@@ -199,10 +199,40 @@ class CholeskyMassMatrixNet(MassMatrix):
         else:
             self._diag_shift = 0.0
         rows, cols = torch.tril_indices(nq, nq)
+        self.register_buffer("_rows", rows, persistent=False)
+        # L = diag(row_scale) L̂: set from data by hybridsmm.scaling.calibrate (1 until then)
+        self.register_buffer("row_scale", torch.ones(nq))
+        self._scaled = False
         place = torch.zeros(nq * nq, ntri)
         place[rows * nq + cols, torch.arange(ntri)] = 1.0
         self.register_buffer("_place", place, persistent=False)
         self.register_buffer("_is_diag", (rows == cols), persistent=False)
+
+    def set_row_scale(self, scale: torch.Tensor) -> None:
+        r"""Scale the rows of the factor, :math:`L = \mathrm{diag}(r)\hat L` (``r (nq,) > 0``),
+        so that :math:`M = \mathrm{diag}(r) \hat L \hat L^\top \mathrm{diag}(r)` stays positive
+        definite; used by :func:`hybridsmm.scaling.calibrate` to set the initial size of
+        :math:`M` from the data.
+
+        Raises:
+            ShapeError: not ``nq`` positive finite entries.
+        """
+        scale = torch.as_tensor(scale, dtype=self.row_scale.dtype).detach().reshape(-1)
+        if scale.numel() != self.nq or not bool((torch.isfinite(scale) & (scale > 0)).all()):
+            raise ShapeError(
+                f"row scale must have nq={self.nq} positive finite entries, got {scale.tolist()}"
+            )
+        self.row_scale.copy_(scale)
+        self._scaled = bool((self.row_scale != 1).any())
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # weights saved before the row scale existed load with r = 1
+        state_dict.setdefault(prefix + "row_scale", torch.ones_like(self.row_scale))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self._scaled = bool((self.row_scale != 1).any())
+
+    def _entry_scale(self, dtype) -> torch.Tensor:
+        return self.row_scale.to(dtype)[self._rows]
 
     def get_extra_state(self) -> dict:
         """Constants of the parameterisation, saved in the ``state_dict`` so that a model
@@ -216,18 +246,22 @@ class CholeskyMassMatrixNet(MassMatrix):
 
     def _entries(self, raw: torch.Tensor) -> torch.Tensor:
         if self.psd:  # diagonal softplus(raw - 10), off-diagonal 1e-2 raw
-            return torch.where(
+            e = torch.where(
                 self._is_diag, nn.functional.softplus(raw + self._diag_shift), 1e-2 * raw
             )
-        return torch.where(
-            self._is_diag, nn.functional.softplus(raw + self._diag_shift) + self.eps, raw
-        )
+        else:
+            e = torch.where(
+                self._is_diag, nn.functional.softplus(raw + self._diag_shift) + self.eps, raw
+            )
+        return e * self._entry_scale(e.dtype) if self._scaled else e
 
     def _entry_slope(self, raw: torch.Tensor) -> torch.Tensor:
         """``∂e/∂raw`` entrywise (sigmoid on the diagonal, the constant scale elsewhere)."""
         if self.psd:
-            return torch.where(self._is_diag, torch.sigmoid(raw + self._diag_shift), 1e-2)
-        return torch.where(self._is_diag, torch.sigmoid(raw + self._diag_shift), 1.0)
+            d = torch.where(self._is_diag, torch.sigmoid(raw + self._diag_shift), 1e-2)
+        else:
+            d = torch.where(self._is_diag, torch.sigmoid(raw + self._diag_shift), 1.0)
+        return d * self._entry_scale(d.dtype) if self._scaled else d
 
     def _place_entries(self, e: torch.Tensor) -> torch.Tensor:
         """Lower-triangular ``(..., n, n)`` from its row-major entries ``(..., n(n+1)/2)``."""

@@ -53,6 +53,7 @@ from ..integrators import Integrator, make_integrator
 from ..metrics import prediction_loss
 from ..models import DynamicsModel
 from ..pinocchio_bridge import PinocchioRobot
+from ..scaling import calibrate
 from ._stacked_optim import StackedAdamW, clip_grad_norm_rows_
 from .checkpoint import model_signature
 from .config import _DTYPES, _RUNTIME_FIELDS, TrainingConfig, TrainingResult
@@ -282,8 +283,10 @@ class BatchedTrainer:
         self._check_data(trains, vals)
         t_call = time.perf_counter()
         mask = trains[0].angle_mask
-        for m in self.models:
+        for m, ds in zip(self.models, trains, strict=True):
             m.to(dtype)
+            if cfg.calibrate:  # each model from its own data, as Trainer would
+                calibrate(m, ds)
 
         def stack(datasets, what):
             parts = [_windows(ds, cfg.rollout_steps, dtype) for ds in datasets]

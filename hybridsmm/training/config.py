@@ -50,6 +50,10 @@ class TrainingConfig:
         checkpoint_every: also write one every this many epochs (0: only at the end).
         overwrite_checkpoint: allow a *new* run to replace an existing checkpoint file.
         progress: tqdm progress bar; ``None`` shows it only on a terminal.
+        calibrate: before the first epoch, set the normalisation of the model's networks
+            from the training data (:func:`hybridsmm.scaling.calibrate`; a model already
+            calibrated, e.g. one resumed or trained before, is left as it is). This makes
+            training independent of the units of ``q``, ``q̇`` and ``u``.
     """
 
     epochs: int = 2000
@@ -71,6 +75,7 @@ class TrainingConfig:
     checkpoint_every: int = 0
     overwrite_checkpoint: bool = False
     progress: bool | None = None
+    calibrate: bool = True
 
     def __post_init__(self):
         def bad(name, why):

@@ -18,6 +18,7 @@ from ..exceptions import CheckpointError, DataError, NonFiniteError
 from ..integrators import make_integrator
 from ..metrics import prediction_loss
 from ..models import DynamicsModel
+from ..scaling import calibrate
 from .checkpoint import (
     CHECKPOINT_FORMAT,
     data_fingerprint,
@@ -172,6 +173,8 @@ class Trainer:
                 )
 
         self.model.to(dtype)  # only after every check passed: a refused resume changes nothing
+        if cfg.calibrate:
+            calibrate(self.model, train)
         if not params:
             _log.info("model has no learnable parameters: evaluating only")
             loss = self._evaluate(step, va if va is not None else tr, mask)

@@ -1,0 +1,256 @@
+r"""Scale-free learning: data-derived normalisation of every learned network of a model.
+
+A fully learned SMM-C is only defined up to a common scale of :math:`(M, V, B, \tilde F)`,
+and the units of the data (rad or m, N or an actuator's command) set how large each term
+must be. A fixed initialisation is therefore right for one system and wrong for the next:
+:math:`\partial\ddot q/\partial u` can start 1000× off. :func:`calibrate` removes the units
+once, from the training data, before training:
+
+* inputs of every network are standardised, :math:`\hat q = (q - \mu_q)/\ell`,
+  :math:`\hat{\dot q} = (\dot q - \mu_{\dot q})/s_{\dot q}`, :math:`\hat u = u / s_u` (angles
+  fed as :math:`(\cos q, \sin q)` are left as they are, with :math:`\ell = 1` rad);
+* a learned mass matrix starts at :math:`M_0 \approx \mathrm{diag}\big(1/(s_{\ddot q,i}\,
+  \ell_i)\big)`: with a potential of unit energy scale, gravity-like forces
+  :math:`\partial V/\partial q_i \sim 1/\ell_i` then give accelerations of the data's size
+  :math:`s_{\ddot q,i}` (the scale of :math:`(M, V, B, \tilde F)` is fixed by choosing the
+  energy unit);
+* every learned force term is scaled to the generalised-force scale of the data under the
+  model's own (initial or known) mass matrix, :math:`s_{\tau,i} = \mathrm{rms}\big((M_0(q)
+  \ddot q)_i\big)`; a learned :math:`B` to :math:`s_{\tau,i}/s_{u,j}`; a learned potential to
+  :math:`\bar{s_\tau \ell}`; a black-box network's output to :math:`s_{\ddot q}`.
+
+Accelerations are estimated from the data as :math:`(\dot q' - \dot q)/\Delta t`. Scaling an
+input or a coordinate of the data by a constant then leaves the normalised problem, and so
+the training, unchanged (tested: ``u`` logged ×1 and ×500 train to the same predictions).
+Known (URDF) terms hold no network and are left alone; a learned residual on a known term
+gets the known term's force scale.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import torch
+
+from .components import (
+    CholeskyMassMatrixNet,
+    DissipationNet,
+    ForceNet,
+    InputMatrixNet,
+    PotentialNet,
+)
+from .exceptions import DataError
+from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
+
+__all__ = ["DataScales", "calibrate", "is_calibrated"]
+
+_log = logging.getLogger(__name__)
+
+#: a scale below this fraction of the largest scale of its kind is replaced by that
+#: largest scale (a coordinate the data never moves carries no information about its size)
+_REL_FLOOR = 1e-6
+#: samples used to estimate the force scales (all of a smaller data set)
+_MAX_SAMPLES = 8192
+
+
+@dataclass(frozen=True)
+class DataScales:
+    r"""Per-coordinate statistics of a training set (float64 tensors).
+
+    Attributes:
+        q_shift: ``(nq,)`` mean position (0 for periodic angles) [rad or m].
+        q_scale: ``(nq,)`` length scale :math:`\ell` (std; 1 rad for periodic angles).
+        v_shift: ``(nq,)`` mean velocity; v_scale: ``(nq,)`` its std [rad/s or m/s].
+        u_scale: ``(nu,)`` RMS input (no shift: :math:`B(q) u` stays linear in ``u``).
+        a_scale: ``(nq,)`` std of the acceleration estimate :math:`(\dot q' - \dot q)/\Delta t`.
+    """
+
+    q_shift: torch.Tensor
+    q_scale: torch.Tensor
+    v_shift: torch.Tensor
+    v_scale: torch.Tensor
+    u_scale: torch.Tensor
+    a_scale: torch.Tensor
+
+    @classmethod
+    def from_arrays(
+        cls,
+        x: torch.Tensor,
+        u: torch.Tensor,
+        x_next: torch.Tensor,
+        dt: float,
+        periodic: tuple[bool, ...] | None = None,
+    ) -> DataScales:
+        """Statistics of transitions ``x (n, 2nq)``, ``u (n, nu)``, ``x_next (n, 2nq)``.
+
+        Args:
+            periodic: ``(nq,)`` mask of angles the networks embed as ``(cos, sin)``.
+
+        Raises:
+            DataError: fewer than two samples, or non-finite statistics.
+        """
+        x, u, x_next = (torch.as_tensor(t).detach().to(torch.float64) for t in (x, u, x_next))
+        n, nq = x.shape[0], x.shape[-1] // 2
+        if n < 2:
+            raise DataError(f"need at least 2 transitions to compute data scales, got {n}")
+        q, v = x[:, :nq], x[:, nq:]
+        a = (x_next[:, nq:] - v) / float(dt)
+        per = torch.zeros(nq, dtype=torch.bool) if periodic is None else torch.tensor(periodic)
+        q_shift = torch.where(per, 0.0, q.mean(0))
+        q_scale = torch.where(per, 1.0, _floored(q.std(0)))
+        out = cls(
+            q_shift=q_shift,
+            q_scale=q_scale,
+            v_shift=v.mean(0),
+            v_scale=_floored(v.std(0)),
+            u_scale=_floored(u.pow(2).mean(0).sqrt()),
+            a_scale=_floored(a.std(0)),
+        )
+        for name in ("q_shift", "q_scale", "v_shift", "v_scale", "u_scale", "a_scale"):
+            if not bool(torch.isfinite(getattr(out, name)).all()):
+                raise DataError(f"data scale {name} is not finite: {getattr(out, name).tolist()}")
+        return out
+
+    @classmethod
+    def from_dataset(cls, dataset, periodic: tuple[bool, ...] | None = None) -> DataScales:
+        """Statistics of a :class:`~hybridsmm.data.TransitionDataset` or of the one-step
+        windows of a :class:`~hybridsmm.data.TrajectoryDataset`."""
+        if hasattr(dataset, "x_next"):
+            x, u, xn = dataset.x, dataset.u, dataset.x_next
+        elif hasattr(dataset, "windows"):
+            x0, us, tg = dataset.windows(1)
+            x, u, xn = x0, us[:, 0], tg[:, 0]
+        else:
+            raise DataError(
+                f"cannot compute data scales from a {type(dataset).__name__}; pass a "
+                "TransitionDataset or TrajectoryDataset"
+            )
+        return cls.from_arrays(x, u, xn, dataset.dt, periodic)
+
+
+def _floored(s: torch.Tensor) -> torch.Tensor:
+    top = float(s.max()) if s.numel() else 1.0
+    if not top > 0:
+        return torch.ones_like(s)
+    return torch.where(s > _REL_FLOOR * top, s, torch.full_like(s, top))
+
+
+def _nets(model: DynamicsModel):
+    """Every network-backed term of ``model`` (sums included), by kind."""
+    for m in model.modules():
+        if isinstance(
+            m, CholeskyMassMatrixNet | PotentialNet | InputMatrixNet | DissipationNet | ForceNet
+        ):
+            yield m
+    if isinstance(model, BlackBoxModel):
+        yield model
+
+
+def is_calibrated(model: DynamicsModel) -> bool:
+    """Whether :func:`calibrate` has set the scales of ``model``'s networks (False for a
+    model without networks)."""
+    nets = [m.net for m in _nets(model)]
+    return bool(nets) and any(n.is_normalized for n in nets)
+
+
+@torch.no_grad()
+def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> DataScales | None:
+    r"""Set the normalisation of every learned network of ``model`` from ``dataset``.
+
+    See the module docstring for the rules. Idempotent: a calibrated model is left as it is
+    unless ``overwrite`` (which changes the function the model computes). The scales are
+    buffers, saved and loaded with the ``state_dict``.
+
+    Args:
+        model: a :class:`~hybridsmm.models.StructuredMechanicalModel` or
+            :class:`~hybridsmm.models.BlackBoxModel`.
+        dataset: its training data (never the test set).
+        overwrite: recalibrate an already calibrated model.
+
+    Returns:
+        the :class:`DataScales` used, or ``None`` when nothing was done (no networks, or
+        already calibrated).
+
+    Raises:
+        DataError: data of another shape than the model's.
+    """
+    nets = list(_nets(model))
+    if not nets or (is_calibrated(model) and not overwrite):
+        return None
+    nq, nu = model.nq, model.nu
+    if dataset.nq != nq or dataset.nu != nu:
+        raise DataError(f"data has nq={dataset.nq}, nu={dataset.nu}; the model nq={nq}, nu={nu}")
+    periodic = _periodic_mask(nets, nq)
+    s = DataScales.from_dataset(dataset, periodic)
+    dtype = next((p.dtype for p in model.parameters()), torch.float64)
+    if isinstance(model, BlackBoxModel):
+        model.net.set_normalization(
+            torch.cat([s.q_shift, s.v_shift, torch.zeros(nu, dtype=torch.float64)]),
+            torch.cat([s.q_scale, s.v_scale, s.u_scale]),
+            s.a_scale,
+        )
+        return s
+    assert isinstance(model, StructuredMechanicalModel)
+    x, _, xn = _samples(dataset)
+    q = x[:, :nq].to(dtype)
+    a = ((xn[:, nq:] - x[:, nq:]) / float(dataset.dt)).to(dtype)
+    ell = s.q_scale
+    # 1. learned mass matrices: inputs standardised, then rows scaled so that the (learned
+    #    part of the) mass matrix starts at diag(1 / (s_a ell)) whatever its diag_init
+    for m in nets:
+        if isinstance(m, CholeskyMassMatrixNet):
+            m.net.set_normalization(s.q_shift, s.q_scale)
+            if not m.psd:
+                d = torch.diagonal(m.cholesky(q), dim1=-2, dim2=-1).abs().mean(0).double()
+                target = 1.0 / torch.sqrt(s.a_scale * ell)
+                m.set_row_scale(m.row_scale.double() * target / d)
+    # 2. generalised-force scale of the data under the model's own mass matrix
+    Ma = (model.mass.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1)
+    tau = _floored(Ma.double().pow(2).mean(0).sqrt())
+    for m in nets:
+        if isinstance(m, PotentialNet):
+            m.net.set_normalization(s.q_shift, s.q_scale, (tau * ell).mean().reshape(1))
+        elif isinstance(m, InputMatrixNet):
+            out = tau.unsqueeze(-1) / s.u_scale.unsqueeze(0)  # (nq, nu), row-major as B
+            m.net.set_normalization(s.q_shift, s.q_scale, out.reshape(-1))
+        elif isinstance(m, DissipationNet):
+            m.net.set_normalization(
+                torch.cat([s.q_shift, s.v_shift]), torch.cat([s.q_scale, s.v_scale]), tau
+            )
+        elif isinstance(m, ForceNet):
+            zeros = torch.zeros(nu, dtype=torch.float64)
+            m.net.set_normalization(
+                torch.cat([s.q_shift, s.v_shift, zeros]),
+                torch.cat([s.q_scale, s.v_scale, s.u_scale]),
+                tau,
+            )
+    _log.info(
+        "calibrated %s: length scales %s, acceleration scales %s, force scales %s",
+        type(model).__name__,
+        [f"{t:.3g}" for t in ell.tolist()],
+        [f"{t:.3g}" for t in s.a_scale.tolist()],
+        [f"{t:.3g}" for t in tau.tolist()],
+    )
+    return s
+
+
+def _periodic_mask(nets, nq: int) -> tuple[bool, ...]:
+    """The coordinates the networks embed as (cos, sin): the first ``nq`` inputs of any."""
+    for m in nets:
+        per = m.net.periodic[:nq]
+        if any(per):
+            return tuple(per)
+    return (False,) * nq
+
+
+def _samples(dataset):
+    if hasattr(dataset, "x_next"):
+        x, u, xn = dataset.x, dataset.u, dataset.x_next
+    else:
+        x0, us, tg = dataset.windows(1)
+        x, u, xn = x0, us[:, 0], tg[:, 0]
+    if x.shape[0] > _MAX_SAMPLES:
+        idx = torch.linspace(0, x.shape[0] - 1, _MAX_SAMPLES).long()
+        x, u, xn = x[idx], u[idx], xn[idx]
+    return x, u, xn

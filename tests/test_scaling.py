@@ -1,0 +1,132 @@
+"""Scale-free learning: data-derived normalisation (hybridsmm.scaling)."""
+
+import pytest
+import torch
+
+import hybridsmm as hs
+from hybridsmm.components import MLP
+from hybridsmm.data import TransitionDataset, sample_transitions
+from hybridsmm.exceptions import DataError, NonFiniteError, ShapeError
+from hybridsmm.scaling import DataScales, calibrate, is_calibrated
+
+torch.set_default_dtype(torch.float64)
+
+
+def _scaled(ds: TransitionDataset, factor: float) -> TransitionDataset:
+    return TransitionDataset(
+        ds.x, ds.u * factor, ds.x_next, dt=ds.dt, system=ds.system, angle_mask=ds.angle_mask
+    )
+
+
+@pytest.mark.parametrize("periodic", [None, [True, False, True, False]])
+def test_normalized_mlp_derivatives_match_autograd(periodic):
+    torch.manual_seed(0)
+    net = MLP(4, 3, (8, 8), periodic=periodic).double()
+    net.set_normalization(
+        torch.tensor([0.3, -0.2, 0.1, 0.5]),
+        torch.tensor([2.0, 0.5, 3.0, 0.1]),
+        torch.tensor([4.0, 0.2, 1.0]),
+    )
+    assert net.is_normalized
+    x = torch.randn(5, 4, requires_grad=True)
+    y, Jt = net.forward_jacobian_t(x)
+    torch.testing.assert_close(y, net(x))
+    J = torch.autograd.functional.jacobian(lambda z: net(z).sum(0), x).permute(1, 0, 2)
+    torch.testing.assert_close(Jt, J.transpose(-1, -2))
+    scalar = MLP(4, 1, (8,), periodic=periodic).double()
+    scalar.set_normalization(torch.ones(4), torch.full((4,), 2.0), torch.tensor([3.0]))
+    val, g = scalar.forward_gradient(x)
+    (ref,) = torch.autograd.grad(scalar(x).sum(), x)
+    torch.testing.assert_close(g, ref)
+    # periodic inputs are never shifted or scaled
+    if periodic is not None:
+        assert net.in_shift[0] == 0 and net.in_scale[0] == 1 and net.in_scale[1] == 0.5
+
+
+def test_identity_normalization_is_exactly_the_plain_network_and_old_weights_load():
+    torch.manual_seed(1)
+    net = MLP(3, 2, (6,)).double()
+    x = torch.randn(4, 3)
+    before = net(x)
+    state = {
+        k: v for k, v in net.state_dict().items() if k not in ("in_shift", "in_scale", "out_scale")
+    }
+    other = MLP(3, 2, (6,)).double()
+    other.set_normalization(out_scale=torch.tensor([2.0, 2.0]))
+    other.load_state_dict(state)  # a file saved before the buffers existed
+    assert not other.is_normalized
+    assert torch.equal(other(x), before)
+
+
+def test_bad_normalization_values_raise():
+    net = MLP(2, 1, (4,))
+    with pytest.raises(ShapeError):
+        net.set_normalization(in_scale=torch.ones(3))
+    with pytest.raises(NonFiniteError):
+        net.set_normalization(in_scale=torch.tensor([1.0, 0.0]))
+    with pytest.raises(NonFiniteError):
+        net.set_normalization(in_shift=torch.tensor([float("nan"), 0.0]))
+
+
+def test_data_scales_floor_a_coordinate_that_never_moves():
+    x = torch.zeros(10, 4)
+    x[:, 0] = torch.linspace(-1, 1, 10)
+    s = DataScales.from_arrays(x, torch.ones(10, 1), x, 0.1)
+    assert torch.isfinite(s.q_scale).all() and (s.q_scale > 0).all()
+    assert s.q_scale[1] == s.q_scale[0]  # the unmoving coordinate takes the largest scale
+    with pytest.raises(DataError):
+        DataScales.from_arrays(x[:1], torch.ones(1, 1), x[:1], 0.1)
+
+
+@pytest.mark.parametrize("kind", ["smmc", "smm", "bbnn"])
+def test_calibrated_initial_model_matches_the_data_scales(kind):
+    """After calibration the initial accelerations and input gains are of the data's size,
+    whatever it is (acrobot: q̈ ~ 50-90 rad/s², ∂q̈/∂u ~ 1-2)."""
+    sys_ = hs.systems.load("acrobot")
+    ds = sample_transitions(sys_, 512, 0)
+    torch.manual_seed(0)
+    model = hs.build_model(kind, sys_)
+    assert not is_calibrated(model)
+    s = calibrate(model, ds)
+    assert is_calibrated(model) and calibrate(model, ds) is None  # idempotent
+    nq = sys_.nq
+    a = model.acceleration(ds.x[:, :nq], ds.x[:, nq:], ds.u)
+    ratio = a.std(0) / s.a_scale
+    assert ((ratio > 0.01) & (ratio < 100)).all(), ratio
+
+
+@pytest.mark.parametrize("kind", ["smmc", "bbnn"])
+def test_training_is_invariant_to_the_units_of_u(kind):
+    """u logged in other units (×500): the calibrated model trains to the same predictions."""
+    sys_ = hs.systems.load("cartpole")
+    ds = sample_transitions(sys_, 256, 0)
+    preds = []
+    for factor in (1.0, 500.0):
+        data = _scaled(ds, factor)
+        torch.manual_seed(0)
+        model = hs.build_model(kind, sys_)
+        calibrate(model, data)
+        hs.Trainer(model, hs.TrainingConfig(epochs=3, seed=0, progress=False)).fit(data)
+        with torch.no_grad():
+            preds.append(model.state_derivative(data.x[:64], data.u[:64]))
+    torch.testing.assert_close(preds[0], preds[1], rtol=1e-8, atol=1e-8)
+
+
+def test_calibration_refuses_data_of_another_system():
+    model = hs.build_model("smmc", hs.systems.load("acrobot"))
+    ds = sample_transitions(hs.systems.load("double_cartpole"), 16, 0)
+    with pytest.raises(DataError):
+        calibrate(model, ds)
+
+
+def test_known_terms_are_left_alone_and_a_learned_residual_gets_their_force_scale():
+    sys_ = hs.systems.load("furuta", "friction")
+    ds = sample_transitions(sys_, 256, 0)
+    model = hs.from_urdf(sys_, dissipation="learned")
+    x = ds.x[:8]
+    before = model.mass_matrix(x[:, :2])
+    calibrate(model, ds)
+    torch.testing.assert_close(model.mass_matrix(x[:, :2]), before)
+    out = model.dissipation_term.net.out_scale
+    Ma = model.mass_matrix(ds.x[:, :2]) @ ((ds.x_next[:, 2:] - ds.x[:, 2:]) / ds.dt).unsqueeze(-1)
+    torch.testing.assert_close(out, Ma.squeeze(-1).pow(2).mean(0).sqrt(), rtol=1e-6, atol=0)
