@@ -90,11 +90,11 @@ def torch_rk4_step(model, x, u, w, wrt_params: bool):
 
     def run():
         if wrt_params:
-            loss = (step._step(x, u) * w).sum()
+            loss = (step.step_unchecked(x, u) * w).sum()
             torch.autograd.grad(loss, params, allow_unused=True)  # V's output bias: no force
             return None
         xg, ug = x.detach().requires_grad_(True), u.detach().requires_grad_(True)
-        loss = (step._step(xg, ug) * w).sum()
+        loss = (step.step_unchecked(xg, ug) * w).sum()
         return torch.autograd.grad(loss, (xg, ug))
 
     return run

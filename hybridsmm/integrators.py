@@ -2,11 +2,17 @@ r"""Fixed-step integrators that turn a continuous model :math:`\dot x = f(x, u)`
 discrete one :math:`x_{k+1} = f^d(x_k, u_k)` with zero-order-hold input, and rollouts.
 
 Each integrator wraps a model (composition, as in crocoddyl) and has a class attribute
-``order`` (global convergence order).
+``order`` (global convergence order). :class:`Integrator` is an abstract base class: a
+subclass implements :meth:`Integrator.step_unchecked`, the unchecked fast path that
+rollouts, trainers, metrics and linearisations call once their inputs are validated;
+:meth:`Integrator.step` is the checked entry point. :func:`rk4_step` is the one
+Runge–Kutta-4 formula of the library (:class:`RK4`, the closed-loop simulator of
+:mod:`hybridsmm.control` and the shooting defects of :mod:`hybridsmm.trajopt` use it).
 """
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 import torch
@@ -22,12 +28,46 @@ __all__ = [
     "RK4",
     "INTEGRATORS",
     "make_integrator",
+    "rk4_step",
     "rollout",
 ]
 
 
-class Integrator(nn.Module):
+def rk4_step(
+    f: Callable[[torch.Tensor, float], torch.Tensor], x: torch.Tensor, h: float, t: float = 0.0
+) -> torch.Tensor:
+    r"""One classic Runge–Kutta-4 step of :math:`\dot x = f(x, t)` from time ``t``:
+
+    .. math::
+
+        k_1 = f(x, t),\ k_2 = f(x + \tfrac h2 k_1, t + \tfrac h2),\
+        k_3 = f(x + \tfrac h2 k_2, t + \tfrac h2),\ k_4 = f(x + h k_3, t + h),\quad
+        x^+ = x + \tfrac h6 (k_1 + 2k_2 + 2k_3 + k_4).
+
+    A zero-order-hold input is ``f = lambda x, t: model.state_derivative_unchecked(x, u)``
+    (the stage times are then unused); a continuous-time feedback law evaluates its input
+    at every stage time.
+
+    Args:
+        f: state derivative ``(x (..., nx), t) -> (..., nx)``.
+        x: ``(..., nx)`` state.
+        h: step [s].
+        t: time at the start of the step [s].
+
+    Returns:
+        ``(..., nx)`` state after the step; the error per step is :math:`O(h^5)`.
+    """
+    k1 = f(x, t)
+    k2 = f(x + 0.5 * h * k1, t + 0.5 * h)
+    k3 = f(x + 0.5 * h * k2, t + 0.5 * h)
+    k4 = f(x + h * k3, t + h)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+class Integrator(nn.Module, ABC):
     """Base discrete model: ``step(x, u) -> x_next`` over one step ``dt`` [s].
+
+    A subclass implements :meth:`step_unchecked` and sets the class attribute ``order``.
 
     Args:
         model: a :class:`~hybridsmm.models.DynamicsModel`.
@@ -45,18 +85,28 @@ class Integrator(nn.Module):
         self.nq, self.nu = model.nq, model.nu
 
     def step(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """One step: ``x (..., 2 nq)``, ``u (..., nu)`` -> ``(..., 2 nq)``."""
-        check_inputs(self.nq, self.nu, x=x, u=u)
-        return self._step(x, u)
+        """One step: ``x (..., 2 nq)``, ``u (..., nu)`` -> ``(..., 2 nq)``.
 
-    def _step(self, x, u):  # pragma: no cover - abstract in spirit, every subclass overrides
-        raise TypeError(f"{type(self).__name__} does not implement _step")
+        Raises:
+            ShapeError: wrong type or trailing size of ``x`` or ``u``.
+            NonFiniteError: NaN or Inf in ``x`` or ``u``.
+        """
+        check_inputs(self.nq, self.nu, x=x, u=u)
+        return self.step_unchecked(x, u)
+
+    @abstractmethod
+    def step_unchecked(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """One step without input checks (the unchecked fast path).
+
+        The caller guarantees ``x (..., 2 nq)`` and ``u (..., nu)`` with broadcastable
+        batch shapes and finite entries; nothing here checks shape, dtype or finiteness.
+        Implementations evaluate the model through
+        :meth:`~hybridsmm.models.DynamicsModel.state_derivative_unchecked` (or
+        ``acceleration_unchecked``) and act sample-wise on a batch.
+        """
 
     def forward(self, x, u):
         return self.step(x, u)
-
-    def _f(self, x, u):
-        return self.model._state_derivative(x, u)
 
 
 class Euler(Integrator):
@@ -64,8 +114,8 @@ class Euler(Integrator):
 
     order = 1
 
-    def _step(self, x, u):
-        return x + self.dt * self._f(x, u)
+    def step_unchecked(self, x, u):
+        return x + self.dt * self.model.state_derivative_unchecked(x, u)
 
 
 class SemiImplicitEuler(Integrator):
@@ -74,15 +124,15 @@ class SemiImplicitEuler(Integrator):
 
     order = 1
 
-    def _step(self, x, u):
+    def step_unchecked(self, x, u):
         n = self.nq
         q, v = x[..., :n], x[..., n:]
-        v1 = v + self.dt * self.model._acceleration(q, v, u)
+        v1 = v + self.dt * self.model.acceleration_unchecked(q, v, u)
         return torch.cat([q + self.dt * v1, v1], -1)
 
 
 class RK4(Integrator):
-    r"""Classic fourth-order Runge–Kutta with zero-order-hold input:
+    r"""Classic fourth-order Runge–Kutta with zero-order-hold input (:func:`rk4_step`):
 
     .. math::
 
@@ -92,13 +142,9 @@ class RK4(Integrator):
 
     order = 4
 
-    def _step(self, x, u):
-        h = self.dt
-        k1 = self._f(x, u)
-        k2 = self._f(x + 0.5 * h * k1, u)
-        k3 = self._f(x + 0.5 * h * k2, u)
-        k4 = self._f(x + h * k3, u)
-        return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    def step_unchecked(self, x, u):
+        f = self.model.state_derivative_unchecked
+        return rk4_step(lambda y, _t: f(y, u), x, self.dt)
 
 
 #: integrator name -> class, for :func:`make_integrator`
@@ -171,7 +217,7 @@ def rollout(
         if u_limit is not None:
             lim = torch.as_tensor(u_limit, dtype=u.dtype, device=u.device)
             u = torch.maximum(torch.minimum(u, lim), -lim)
-        x = integrator._step(x, u)
+        x = integrator.step_unchecked(x, u)
         if not torch.isfinite(x).all():
             raise NonFiniteError(
                 f"rollout diverged at step {k + 1} (state became NaN/Inf); reduce dt or "

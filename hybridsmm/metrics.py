@@ -10,10 +10,8 @@ r"""Evaluation metrics: one-step prediction errors and Jacobian errors of a lear
   :math:`A = \nabla_x f^d`, :math:`B = \nabla_u f^d` with the true system's (paper §5):
   :math:`\|A_\theta - A\|_F` and :math:`\|B_\theta - B\|_F` per sample.
 
-Jacobians are computed for a whole batch at once with the sum-over-batch trick: samples
-are independent, so :math:`\partial \sum_b f_i(x_b)/\partial x_b = \partial f_i(x_b)/\partial
-x_b` and one backward pass per output dimension gives row :math:`i` of every sample's
-Jacobian (custom autograd Functions, as used for Pinocchio, do not support ``vmap``).
+The Jacobians come from :func:`hybridsmm.linearization.discrete_jacobians` (a whole
+batch at once, one backward pass per output dimension).
 """
 
 from __future__ import annotations
@@ -26,6 +24,7 @@ from .angles import state_difference
 from .data import TransitionDataset
 from .exceptions import DataError
 from .integrators import Integrator, make_integrator
+from .linearization import discrete_jacobians
 from .models import DynamicsModel
 
 __all__ = [
@@ -33,7 +32,6 @@ __all__ = [
     "one_step_errors",
     "test_mse",
     "evaluate_model",
-    "discrete_jacobians",
     "jacobian_errors",
 ]
 
@@ -97,7 +95,7 @@ def one_step_errors(
         for s in range(0, len(dataset), batch_size):
             x = dataset.x[s : s + batch_size].to(dtype)
             u = dataset.u[s : s + batch_size].to(dtype)
-            pred = step._step(x, u)
+            pred = step.step_unchecked(x, u)
             out.append(
                 state_difference(
                     dataset.x_next[s : s + batch_size].to(dtype), pred, dataset.angle_mask
@@ -139,47 +137,6 @@ def evaluate_model(
     }
 
 
-def discrete_jacobians(
-    model: DynamicsModel | Integrator,
-    x: torch.Tensor,
-    u: torch.Tensor,
-    dt: float = 0.05,
-    integrator: str = "rk4",
-    batch_size: int = 4096,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    r"""Jacobians :math:`A = \partial f^d/\partial x` and :math:`B = \partial f^d/\partial u`.
-
-    Args:
-        model: continuous model or integrator.
-        x: states ``(N, 2 nq)``; u: inputs ``(N, nu)``.
-        dt: time step [s] when ``model`` is continuous.
-        integrator: integrator name when ``model`` is continuous.
-        batch_size: samples per autograd pass (memory only).
-
-    Returns:
-        ``A (N, 2 nq, 2 nq)`` and ``B (N, 2 nq, nu)``.
-    """
-    step = _stepper(model, dt if not isinstance(model, Integrator) else model.dt, integrator)
-    nx = 2 * step.nq
-    if x.ndim != 2 or x.shape[-1] != nx or u.shape != (x.shape[0], step.nu):
-        raise DataError(
-            f"expected x (N, {nx}) and u (N, {step.nu}); got {tuple(x.shape)}, {tuple(u.shape)}"
-        )
-    A, B = [], []
-    for s in range(0, x.shape[0], batch_size):
-        xb = x[s : s + batch_size].detach().clone().requires_grad_(True)
-        ub = u[s : s + batch_size].detach().clone().requires_grad_(True)
-        with torch.enable_grad():
-            y = step._step(xb, ub)
-            rows = [
-                torch.autograd.grad(y[:, i].sum(), (xb, ub), retain_graph=i < nx - 1)
-                for i in range(nx)
-            ]
-        A.append(torch.stack([r[0] for r in rows], 1))
-        B.append(torch.stack([r[1] for r in rows], 1))
-    return torch.cat(A), torch.cat(B)
-
-
 def jacobian_errors(
     model: DynamicsModel | Integrator,
     reference: DynamicsModel | Integrator,
@@ -201,10 +158,9 @@ def jacobian_errors(
         samples of :math:`\|A_\theta - A\|_F`, :math:`\|B_\theta - B\|_F`), the same relative
         to the reference's norm (``A_rel_mean``, ``B_rel_mean``), and ``n``.
     """
-    kw = dict(dt=dataset.dt, integrator=integrator, batch_size=batch_size)
     x, u = dataset.x, dataset.u
-    Am, Bm = discrete_jacobians(model, x, u, **kw)
-    At, Bt = discrete_jacobians(reference, x, u, **kw)
+    Am, Bm = discrete_jacobians(_stepper(model, dataset.dt, integrator), x, u, batch_size)
+    At, Bt = discrete_jacobians(_stepper(reference, dataset.dt, integrator), x, u, batch_size)
     ea = torch.linalg.matrix_norm(Am - At)
     eb = torch.linalg.matrix_norm(Bm - Bt)
     return {

@@ -10,6 +10,12 @@ Every model has the same dynamics interface: ``nq``, ``nu``, ``acceleration(q, v
 ``state_derivative(x, u)`` with the state :math:`x = [q, \dot q]`. Structured models also
 expose each term for controllers; a :class:`BlackBoxModel` refuses with
 :class:`~hybridsmm.exceptions.StructureError`.
+
+The checked methods validate shapes and finiteness and then call the *unchecked
+protocol*, :meth:`DynamicsModel.acceleration_unchecked` and
+:meth:`DynamicsModel.state_derivative_unchecked`: public names with one contract (inputs
+already validated, nothing checked), used by integrators, trainers, metrics and
+controllers that validate once and evaluate many times.
 """
 
 from __future__ import annotations
@@ -81,8 +87,18 @@ class DynamicsModel(nn.Module, ABC):
     has_structure: bool = False
 
     @abstractmethod
-    def _acceleration(self, q: torch.Tensor, v: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """Unchecked :math:`\\ddot q`, ``(..., nq)``."""
+    def acceleration_unchecked(
+        self, q: torch.Tensor, v: torch.Tensor, u: torch.Tensor
+    ) -> torch.Tensor:
+        r""":math:`\ddot q(q, \dot q, u)`, ``(..., nq)``, without input checks.
+
+        The unchecked fast path (what a model implements): the caller guarantees that
+        ``q``, ``v`` are ``(..., nq)``, ``u`` is ``(..., nu)``, their batch shapes
+        broadcast, and every entry is finite; nothing here checks shape, dtype or
+        finiteness. :meth:`acceleration` is the checked entry point for users; rollouts,
+        trainers and linearisations that validate their inputs once call this one at every
+        step.
+        """
 
     def acceleration(self, q: torch.Tensor, v: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         r""":math:`\ddot q(q, \dot q, u)`, ``(..., nq)`` [rad/s² or m/s²].
@@ -91,7 +107,7 @@ class DynamicsModel(nn.Module, ABC):
             q: ``(..., nq)`` positions; v: ``(..., nq)`` velocities; u: ``(..., nu)`` inputs.
         """
         check_inputs(self.nq, self.nu, q=q, v=v, u=u)
-        return self._acceleration(q, v, u)
+        return self.acceleration_unchecked(q, v, u)
 
     def state_derivative(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         r""":math:`\dot x = [\dot q, \ddot q]`, ``(..., 2 nq)``.
@@ -100,11 +116,16 @@ class DynamicsModel(nn.Module, ABC):
             x: ``(..., 2 nq)`` state; u: ``(..., nu)`` input (broadcast against ``x``).
         """
         check_inputs(self.nq, self.nu, x=x, u=u)
-        return self._state_derivative(x, u)
+        return self.state_derivative_unchecked(x, u)
 
-    def _state_derivative(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    def state_derivative_unchecked(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        r""":math:`\dot x = [\dot q, \ddot q]`, ``(..., 2 nq)``, without input checks.
+
+        Same contract as :meth:`acceleration_unchecked` (``x (..., 2 nq)`` and
+        ``u (..., nu)`` already validated); integrators call it at every stage.
+        """
         q, v = x[..., : self.nq], x[..., self.nq :]
-        return torch.cat([v, self._acceleration(q, v, u)], -1)
+        return torch.cat([v, self.acceleration_unchecked(q, v, u)], -1)
 
     def forward(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """Same as :meth:`state_derivative`."""
@@ -256,7 +277,7 @@ class StructuredMechanicalModel(DynamicsModel):
         return self.kinetic_energy(q, v) + self.potential_energy(q)
 
     # ------------------------------------------------------------------ dynamics
-    def _acceleration(self, q, v, u):
+    def acceleration_unchecked(self, q, v, u):
         batch = torch.broadcast_shapes(q.shape[:-1], v.shape[:-1], u.shape[:-1])
         q = q.expand(*batch, self.nq)
         v = v.expand(*batch, self.nq)
@@ -310,7 +331,7 @@ class BlackBoxModel(DynamicsModel):
         )
         self.angle_mask = tuple(bool(a) for a in angle_mask) if angle_mask is not None else None
 
-    def _acceleration(self, q, v, u):
+    def acceleration_unchecked(self, q, v, u):
         batch = torch.broadcast_shapes(q.shape[:-1], v.shape[:-1], u.shape[:-1])
         parts = [t.expand(*batch, t.shape[-1]) for t in (q, v, u)]
         return self.net(torch.cat(parts, -1))

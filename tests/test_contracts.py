@@ -385,14 +385,14 @@ class _ActiveDissipation(C.Dissipation):
 
 
 class _WrongFirstHalf(hs.BlackBoxModel):
-    def _state_derivative(self, x, u):
-        xd = super()._state_derivative(x, u)
+    def state_derivative_unchecked(self, x, u):
+        xd = super().state_derivative_unchecked(x, u)
         return torch.cat([2 * xd[..., : self.nq], xd[..., self.nq :]], -1)
 
 
 class _WrongAcceleration(hs.StructuredMechanicalModel):
-    def _acceleration(self, q, v, u):
-        return 1.001 * super()._acceleration(q, v, u)
+    def acceleration_unchecked(self, q, v, u):
+        return 1.001 * super().acceleration_unchecked(q, v, u)
 
 
 def _wrong_acceleration_model():

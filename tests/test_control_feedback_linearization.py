@@ -121,8 +121,8 @@ class _NonAffine(hs.DynamicsModel):
         super().__init__()
         self.base, self.nq, self.nu = base, base.nq, base.nu
 
-    def _acceleration(self, q, v, u):
-        return self.base._acceleration(q, v, u) + 20.0 * torch.tanh(u)
+    def acceleration_unchecked(self, q, v, u):
+        return self.base.acceleration_unchecked(q, v, u) + 20.0 * torch.tanh(u)
 
 
 def test_local_affine_computed_torque_is_exact_on_control_affine_models(arm):

@@ -12,7 +12,6 @@ from hybridsmm.components import ConstantInputMatrix, PinocchioMassMatrix, Pinoc
 from hybridsmm.control import (
     LQRPolicy,
     TVLQRPolicy,
-    discrete_jacobians,
     lqr,
     solve_dare,
     tvlqr,
@@ -21,6 +20,7 @@ from hybridsmm.control import (
     weight_matrix,
 )
 from hybridsmm.exceptions import NotPositiveDefiniteError, ShapeError, SolverError
+from hybridsmm.linearization import discrete_jacobians
 from hybridsmm.models import DynamicsModel
 
 torch.set_num_threads(1)
@@ -35,11 +35,11 @@ class LinearModel(DynamicsModel):
         self.B = torch.as_tensor(B, dtype=torch.float64)
         self.nq, self.nu = self.A.shape[0] // 2, self.B.shape[1]
 
-    def _state_derivative(self, x, u):
+    def state_derivative_unchecked(self, x, u):
         return x @ self.A.T + u @ self.B.T
 
-    def _acceleration(self, q, v, u):
-        return self._state_derivative(torch.cat([q, v], -1), u)[..., self.nq :]
+    def acceleration_unchecked(self, q, v, u):
+        return self.state_derivative_unchecked(torch.cat([q, v], -1), u)[..., self.nq :]
 
 
 def _linear_system():

@@ -186,7 +186,7 @@ class _Explosive(DynamicsModel):
 
     nq, nu = 1, 1
 
-    def _acceleration(self, q, v, u):
+    def acceleration_unchecked(self, q, v, u):
         return 1e3 * q**3 + u
 
 
@@ -208,3 +208,46 @@ def test_gradients_through_a_rollout_match_finite_differences():
     x0 = torch.tensor([0.3, 2.8, 0.5, -0.4], dtype=D)
     controls = torch.tensor([[1.0], [-2.0], [0.5], [3.0], [0.0]], dtype=D)
     assert check_jacobian(final, (x0, controls), atol=1e-6, rtol=1e-5) < 1e-5
+
+
+def test_integrator_is_an_abc_that_needs_step_unchecked():
+    """A subclass without the unchecked step cannot be instantiated; with it, ``step``
+    checks the inputs and then calls it."""
+
+    class NoStep(hs.Integrator):
+        order = 1
+
+    with pytest.raises(TypeError, match="step_unchecked"):
+        NoStep(_Explosive(), 0.1)
+    with pytest.raises(TypeError):
+        hs.Integrator(_Explosive(), 0.1)
+
+    class Identity(hs.Integrator):
+        order = 1
+
+        def step_unchecked(self, x, u):
+            return x
+
+    integ = Identity(_Explosive(), 0.1)
+    x = torch.tensor([0.5, -1.0], dtype=D)
+    assert torch.equal(integ.step(x, torch.zeros(1, dtype=D)), x)
+    with pytest.raises(ShapeError):
+        integ.step(torch.zeros(3, dtype=D), torch.zeros(1, dtype=D))
+
+
+def test_rk4_step_is_exact_for_a_cubic_in_time():
+    """RK4 integrates ẋ = p(t) exactly for a polynomial p of degree 3 (Simpson's rule):
+    x(t + h) - x(t) = ∫ p, whatever t and h."""
+    p = lambda x, t: torch.full_like(x, 1.0 - 2.0 * t + 3.0 * t**2 - 4.0 * t**3)  # noqa: E731
+    prim = lambda t: t - t**2 + t**3 - t**4  # noqa: E731
+    x0 = torch.tensor([0.25], dtype=D)
+    for t, h in ((0.0, 0.5), (0.3, 0.7), (-1.0, 0.1)):
+        x1 = hs.integrators.rk4_step(p, x0, h, t)
+        assert float(x1 - x0) == pytest.approx(prim(t + h) - prim(t), abs=1e-14)
+
+
+def test_rk4_class_uses_the_shared_rk4_step():
+    model = _system("cartpole").true_model
+    x, u = _x0(), torch.tensor([[1.0], [-2.0], [0.5]], dtype=D)
+    ref = hs.integrators.rk4_step(lambda y, _t: model.state_derivative(y, u), x, 0.05)
+    assert torch.equal(hs.RK4(model, 0.05).step(x, u), ref)

@@ -16,6 +16,7 @@ import hybridsmm as hs
 from hybridsmm import data, metrics
 from hybridsmm.components import ConstantInputMatrix, ConstantMassMatrix, ZeroPotential
 from hybridsmm.exceptions import DataError
+from hybridsmm.linearization import discrete_jacobians
 
 torch.set_num_threads(1)
 F64 = dict(dtype=torch.float64)
@@ -61,7 +62,7 @@ def test_jacobians_of_a_linear_system_match_the_closed_form():
     h = 0.05
     x = torch.randn(7, 4, **F64)
     u = torch.randn(7, 1, **F64)
-    A, Bd = metrics.discrete_jacobians(model, x, u, dt=h)
+    A, Bd = discrete_jacobians(hs.RK4(model, h), x, u)
     eye, zero = torch.eye(2, **F64), torch.zeros(2, 2, **F64)
     A_ref = torch.cat([torch.cat([eye, h * eye], 1), torch.cat([zero, eye], 1)])
     MiB = torch.linalg.solve(M, B)
@@ -74,7 +75,7 @@ def test_jacobians_of_the_true_system_match_finite_differences(cartpole):
     step = cartpole.discrete(0.05)
     x = torch.randn(3, 4, **F64)
     u = 20 * torch.randn(3, 1, **F64)
-    A, B = metrics.discrete_jacobians(step, x, u, batch_size=2)  # two chunks
+    A, B = discrete_jacobians(step, x, u, batch_size=2)  # two chunks
     eps = 1e-6
     with torch.no_grad():
         for j in range(4):
@@ -93,8 +94,8 @@ def test_jacobian_errors(cartpole, held_out):
     torch.manual_seed(0)
     bb = hs.build_model("bbnn", cartpole)
     err = metrics.jacobian_errors(bb, cartpole.true_model, small)
-    A_bb, B_bb = metrics.discrete_jacobians(bb, small.x, small.u)
-    A_t, B_t = metrics.discrete_jacobians(cartpole.true_model, small.x, small.u)
+    A_bb, B_bb = discrete_jacobians(hs.RK4(bb, small.dt), small.x, small.u)
+    A_t, B_t = discrete_jacobians(hs.RK4(cartpole.true_model, small.dt), small.x, small.u)
     ref = torch.linalg.matrix_norm(A_bb - A_t).mean()
     assert err["A_fro_mean"] == pytest.approx(float(ref), rel=1e-12) and err["A_fro_mean"] > 0
     assert err["B_fro_mean"] == pytest.approx(float(torch.linalg.matrix_norm(B_bb - B_t).mean()))

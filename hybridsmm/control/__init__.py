@@ -1,7 +1,5 @@
 r"""Control with learned, known and hybrid models.
 
-* :mod:`~hybridsmm.control.linearize`: batched discrete Jacobians :math:`A_k, B_k` of a
-  model's integrator step along a trajectory.
 * :mod:`~hybridsmm.control.lqr` / :mod:`~hybridsmm.control.tvlqr`: infinite-horizon LQR at
   a goal (DARE) and time-varying LQR tracking of a nominal trajectory.
 * :mod:`~hybridsmm.control.feedback_linearization`: computed torque (fully actuated) and
@@ -11,6 +9,9 @@ r"""Control with learned, known and hybrid models.
 * :mod:`~hybridsmm.control.policies`: the policy objects (``policy(x, k) -> u``) with
   explicit saturation; :mod:`~hybridsmm.control.evaluation`: scoring on the true system
   and the TVLQR weight grid search.
+
+The controllers linearise a model with :func:`hybridsmm.linearization.discrete_jacobians`
+(batched :math:`A_k, B_k` of its integrator step along a trajectory).
 """
 
 from .energy import ENERGY_LAWS, SWING_UP_PRESETS, EnergySwingUp, swing_up_policy
@@ -31,7 +32,6 @@ from .feedback_linearization import (
     inverse_dynamics,
     require_structure,
 )
-from .linearize import discrete_jacobians
 from .lqr import (
     LQRPolicy,
     LQRSolution,
@@ -53,7 +53,6 @@ from .policies import (
 from .tvlqr import TVLQRPolicy, tvlqr, tvlqr_gains
 
 __all__ = [
-    "discrete_jacobians",
     "weight_matrix",
     "unstabilizable_modes",
     "solve_dare",

@@ -32,7 +32,7 @@ from tqdm.auto import tqdm
 from ..angles import state_difference
 from ..exceptions import HybridSMMError, NonFiniteError, ShapeError, UnknownNameError
 from ..integrators import RK4, rollout
-from .linearize import discrete_jacobians
+from ..linearization import discrete_jacobians
 from .lqr import LQRPolicy, solve_dare
 from .policies import Policy
 from .tvlqr import TVLQRPolicy, tvlqr_gains

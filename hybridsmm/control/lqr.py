@@ -28,7 +28,7 @@ import torch
 
 from ..angles import state_difference
 from ..exceptions import NonFiniteError, NotPositiveDefiniteError, ShapeError, SolverError
-from .linearize import discrete_jacobians
+from ..linearization import discrete_jacobians
 from .policies import Policy
 
 __all__ = [

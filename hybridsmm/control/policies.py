@@ -24,6 +24,7 @@ import torch
 
 from ..angles import state_difference
 from ..exceptions import NonFiniteError, ShapeError
+from ..integrators import rk4_step
 from ..models import DynamicsModel, check_inputs
 
 __all__ = [
@@ -297,19 +298,20 @@ def closed_loop_rk4(
     law = controller.at_time if isinstance(controller, Controller) else controller
     h = float(dt)
 
+    stage_inputs: list[torch.Tensor] = []
+
     def f(x, t):
         u = law(x, t)
-        return model._state_derivative(x, u), u
+        stage_inputs.append(u)
+        return model.state_derivative_unchecked(x, u)
 
     x, t = x0, float(t0)
     xs, us = [x0], []
     with torch.no_grad():
         for k in range(int(steps)):
-            k1, u = f(x, t)
-            k2, _ = f(x + 0.5 * h * k1, t + 0.5 * h)
-            k3, _ = f(x + 0.5 * h * k2, t + 0.5 * h)
-            k4, _ = f(x + h * k3, t + h)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            stage_inputs.clear()
+            x = rk4_step(f, x, h, t)
+            u = stage_inputs[0]  # the input at the start of the step
             t = t0 + (k + 1) * h
             if not torch.isfinite(x).all():
                 raise NonFiniteError(f"closed-loop simulation diverged at step {k + 1}")

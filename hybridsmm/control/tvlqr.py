@@ -26,7 +26,7 @@ import torch
 
 from ..angles import state_difference
 from ..exceptions import NonFiniteError, ShapeError, SolverError
-from .linearize import discrete_jacobians
+from ..linearization import discrete_jacobians
 from .lqr import LQRPolicy, _model_mask, lqr, weight_matrix
 from .policies import Policy
 

@@ -56,7 +56,7 @@ def _as_system(system: System | str, variant: str) -> System:
 def _true_step(system: System, x: torch.Tensor, u: torch.Tensor, dt: float, integrator: str):
     step = system.discrete(dt, integrator)
     with torch.no_grad():  # no derivatives: the Pinocchio bridge runs its plain kernels
-        return step._step(x, u)
+        return step.step_unchecked(x, u)
 
 
 def _noise(rng: np.random.Generator, shape, std: float) -> torch.Tensor:

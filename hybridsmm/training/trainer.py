@@ -92,7 +92,7 @@ class Trainer:
     def _rollout(self, step, x0: torch.Tensor, us: torch.Tensor) -> torch.Tensor:
         x, preds = x0, []
         for k in range(us.shape[1]):
-            x = step._step(x, us[:, k])
+            x = step.step_unchecked(x, us[:, k])
             preds.append(x)
         return torch.stack(preds, 1)
 

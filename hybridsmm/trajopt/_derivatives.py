@@ -3,13 +3,11 @@ r"""Batched first and second derivatives of knot-wise functions by reverse-mode 
 Knots (and collocation elements) are independent samples of a batch, so the Jacobian row
 :math:`i` of *every* sample comes out of one backward pass of the scalar
 :math:`\sum_k f_i(w_k)` with respect to the whole batch :math:`(w_k)_k`
-("sum over the batch"). A ``(B, m)`` output therefore costs ``m`` backward passes, and a
-weighted Hessian of ``(B, d)`` inputs costs one backward pass with ``create_graph`` plus
-``d`` more. The passes are first tried as one vmapped backward
-(``is_grads_batched=True``, about 2x faster here); models built from custom
-:class:`torch.autograd.Function` s without vmap support fall back, once and for good
-(:class:`GradMode`), to a loop of plain :func:`torch.autograd.grad` calls. Second
-derivatives need a twice-differentiable backward.
+("sum over the batch", :mod:`hybridsmm.linearization`, which also owns the vmapped
+backward and its fallback, :class:`~hybridsmm.linearization.GradMode`). A ``(B, m)``
+output therefore costs ``m`` backward passes, and a weighted Hessian of ``(B, d)`` inputs
+costs one backward pass with ``create_graph`` plus ``d`` more. Second derivatives need a
+twice-differentiable backward.
 """
 
 from __future__ import annotations
@@ -20,10 +18,9 @@ import numpy as np
 import torch
 
 from ..exceptions import NonFiniteError, SolverError
+from ..linearization import GradMode, backward_rows, batch_jacobians
 
 __all__: list[str] = []  # private helpers of hybridsmm.trajopt
-
-Dynamics = Callable[[torch.Tensor, torch.Tensor], torch.Tensor]
 
 
 def to_tensor(a: np.ndarray, requires_grad: bool = False) -> torch.Tensor:
@@ -42,69 +39,11 @@ def check_finite(values: np.ndarray, what: str) -> None:
         )
 
 
-class GradMode:
-    """Whether batched backward passes (``is_grads_batched``, i.e. vmap over the backward)
-    work for a model; switched off for good after the first failure (custom
-    :class:`torch.autograd.Function` s without vmap support), which falls back to a loop."""
-
-    def __init__(self) -> None:
-        self.batched = True
-
-
-def _rows(output, inputs, seeds_count, seed, mode: GradMode, create_graph=False):
-    """Backward passes of ``output`` with one-hot seeds ``seed(r)``, batched when possible."""
-    if mode.batched:
-        V = torch.stack([seed(r) for r in range(seeds_count)])
-        try:
-            return torch.autograd.grad(
-                output,
-                list(inputs),
-                grad_outputs=V,
-                is_grads_batched=True,
-                retain_graph=True,
-                allow_unused=True,
-                create_graph=create_graph,
-            )
-        except (RuntimeError, NotImplementedError):  # no vmap rule: loop instead
-            mode.batched = False
-    per = [
-        torch.autograd.grad(
-            output, list(inputs), grad_outputs=seed(r), retain_graph=True, allow_unused=True
-        )
-        for r in range(seeds_count)
-    ]
-    return [
-        None if per[0][i] is None else torch.stack([p[i] for p in per]) for i in range(len(inputs))
-    ]
-
-
 def jacobian_rows(
     output: torch.Tensor, inputs: Sequence[torch.Tensor], mode: GradMode | None = None
 ) -> list[np.ndarray]:
-    """Per-sample Jacobians of a batched output w.r.t. batched leaf inputs.
-
-    Args:
-        output: ``(B, m)`` tensor built from ``inputs`` by sample-wise operations (sample
-            ``k`` of the output depends only on sample ``k`` of each input; several graphs
-            may be concatenated along the batch).
-        inputs: leaf tensors ``(B_i, d_i)`` with ``requires_grad``.
-        mode: :class:`GradMode` (batched backward or a loop of ``m`` passes).
-
-    Returns:
-        One array ``(B_i, m, d_i)`` per input: ``J[k, r, j] = d output_r / d input_i[k, j]``
-        summed over the output samples that depend on input sample ``k``.
-    """
-    m = output.shape[-1]
-    eye = torch.eye(m, dtype=output.dtype)
-
-    def seed(r):
-        return eye[r].expand_as(output)
-
-    grads = _rows(output, inputs, m, seed, mode or GradMode())
-    return [
-        np.zeros((x.shape[0], m, x.shape[1])) if g is None else g.permute(1, 0, 2).numpy()
-        for g, x in zip(grads, inputs, strict=True)
-    ]
+    """:func:`hybridsmm.linearization.batch_jacobians` as numpy arrays ``(B_i, m, d_i)``."""
+    return [J.numpy() for J in batch_jacobians(output, inputs, mode)]
 
 
 def weighted_hessian(
@@ -137,7 +76,7 @@ def weighted_hessian(
             (g,) = torch.autograd.grad(psi, w, create_graph=True)
             if not g.requires_grad:  # fn is affine in w
                 return np.zeros((B, d, d))
-            (hess,) = _rows(g, [w], d, lambda j: eye[j].expand(B, d), mode or GradMode())
+            (hess,) = backward_rows(g, [w], d, lambda j: eye[j].expand(B, d), mode)
     except RuntimeError as exc:  # e.g. a custom autograd.Function without double backward
         raise SolverError(
             f"second derivatives of the dynamics failed ({exc}); the model's backward is not "
@@ -177,22 +116,3 @@ def weighted_hessian_fd(
             grads.append(np.einsum("km,kmd->kd", weights, jac))
         hess[:, :, j] = (grads[0] - grads[1]) / (2.0 * h[:, None])
     return 0.5 * (hess + hess.transpose(0, 2, 1))
-
-
-def rk4_step(f: Dynamics, x: torch.Tensor, u: torch.Tensor, dt: float) -> torch.Tensor:
-    r"""One classic Runge–Kutta-4 step with zero-order-hold input.
-
-    .. math::
-
-        k_1 = f(x, u),\ k_2 = f(x + \tfrac{h}{2} k_1, u),\ k_3 = f(x + \tfrac{h}{2} k_2, u),\
-        k_4 = f(x + h k_3, u),\quad x^+ = x + \tfrac{h}{6}(k_1 + 2k_2 + 2k_3 + k_4)
-
-    Args:
-        f: state derivative ``(..., nx), (..., nu) -> (..., nx)``.
-        x: ``(..., nx)`` states; u: ``(..., nu)`` inputs; dt: step ``h`` [s].
-    """
-    k1 = f(x, u)
-    k2 = f(x + 0.5 * dt * k1, u)
-    k3 = f(x + 0.5 * dt * k2, u)
-    k4 = f(x + dt * k3, u)
-    return x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)

@@ -17,7 +17,7 @@ block-banded with a fixed pattern (structural zeros included).
   :math:`c_k = x_{k+1} - \Phi_{RK4}(x_k, u_k)`, ``N - 1`` inputs.
 
 Derivatives come from batched reverse-mode autograd over all knots at once (see
-:mod:`hybridsmm.trajopt._derivatives`): ``nx`` backward passes per Jacobian (one vmapped
+:mod:`hybridsmm.linearization`): ``nx`` backward passes per Jacobian (one vmapped
 pass where the model supports it), ``nx + nu`` more for the exact element Hessians.
 """
 
@@ -31,11 +31,11 @@ import scipy.sparse as sp
 import torch
 
 from ..exceptions import ShapeError, SolverError
+from ..integrators import rk4_step
+from ..linearization import GradMode
 from ._derivatives import (
-    GradMode,
     check_finite,
     jacobian_rows,
-    rk4_step,
     to_tensor,
     weighted_hessian,
     weighted_hessian_fd,
@@ -359,7 +359,11 @@ class RK4Shooting(TrajectoryTranscription):
         stride = self.nx + self.nu
         K = problem.num_segments
         self.element_cols = np.arange(K)[:, None] * stride + np.arange(stride + self.nx)
-        self._step = step if step is not None else (lambda x, u: rk4_step(self._f, x, u, self.h))
+        self._step = step if step is not None else self._rk4
+
+    def _rk4(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """Classic RK4 step of the model with zero-order-hold input ``u``."""
+        return rk4_step(lambda y, _t: self._f(y, u), x, self.h)
 
     @property
     def curvature_index(self) -> np.ndarray:
