@@ -4,6 +4,7 @@
 """
 
 from ._mlp import MLP
+from ._sum import TermSum, summed
 from .dissipation import Dissipation, DissipationNet, DissipationSum, JointFriction, ZeroDissipation
 from .force import ControlAffineForce, ForceNet, GeneralizedForce
 from .input_matrix import (
@@ -26,6 +27,8 @@ from .potential import PinocchioPotential, Potential, PotentialNet, PotentialSum
 
 __all__ = [
     "MLP",
+    "TermSum",
+    "summed",
     "MassMatrix",
     "CholeskyMassMatrixNet",
     "PinocchioMassMatrix",

@@ -15,6 +15,7 @@ from torch import nn
 
 from ..exceptions import NonFiniteError, ShapeError
 from ._mlp import MLP, periodic_inputs
+from ._sum import TermSum, summed
 
 __all__ = ["Dissipation", "DissipationNet", "JointFriction", "ZeroDissipation", "DissipationSum"]
 
@@ -148,15 +149,8 @@ class ZeroDissipation(Dissipation):
         return torch.zeros_like(torch.broadcast_tensors(q, v)[1])
 
 
-class DissipationSum(Dissipation):
+class DissipationSum(TermSum, Dissipation):
     r""":math:`\tilde F = \sum_i \tilde F_i`, e.g. URDF friction plus a learned residual."""
 
-    def __init__(self, *terms: Dissipation):
-        super().__init__()
-        if not terms or len({t.nq for t in terms}) != 1:
-            raise ShapeError(f"dissipation terms must share nq, got {[t.nq for t in terms]}")
-        self.terms = nn.ModuleList(terms)
-        self.nq = terms[0].nq
-
-    def force(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-        return sum(t.force(q, v) for t in self.terms)
+    contract = Dissipation
+    force = summed("force")

@@ -14,6 +14,7 @@ from torch import nn
 
 from ..exceptions import ShapeError
 from ._mlp import MLP, periodic_inputs
+from ._sum import TermSum, summed
 
 __all__ = [
     "InputMatrix",
@@ -122,17 +123,9 @@ class SelectionInputMatrix(ConstantInputMatrix):
         self.joint_names = tuple(joint_names) if joint_names is not None else None
 
 
-class InputMatrixSum(InputMatrix):
+class InputMatrixSum(TermSum, InputMatrix):
     """``B = Σ_i B_i``, e.g. a known selection plus a learned residual (transmission)."""
 
-    def __init__(self, *terms: InputMatrix):
-        super().__init__()
-        if not terms or len({(t.nq, t.nu) for t in terms}) != 1:
-            raise ShapeError(
-                f"input-matrix terms must share (nq, nu): {[(t.nq, t.nu) for t in terms]}"
-            )
-        self.terms = nn.ModuleList(terms)
-        self.nq, self.nu = terms[0].nq, terms[0].nu
-
-    def input_matrix(self, q: torch.Tensor) -> torch.Tensor:
-        return sum(t.input_matrix(q) for t in self.terms)
+    contract = InputMatrix
+    dims = ("nq", "nu")
+    input_matrix = summed("input_matrix")

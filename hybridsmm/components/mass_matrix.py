@@ -23,6 +23,7 @@ from torch import nn
 from ..exceptions import NotPositiveDefiniteError, ShapeError
 from ..pinocchio_bridge import PinocchioRobot
 from ._mlp import MLP, periodic_inputs
+from ._sum import TermSum, summed
 
 __all__ = [
     "MassMatrix",
@@ -354,7 +355,7 @@ class ConstantMassMatrix(MassMatrix):
         return torch.zeros_like(v)
 
 
-class MassMatrixSum(MassMatrix):
+class MassMatrixSum(TermSum, MassMatrix):
     r"""Sum of mass-matrix terms, e.g. a known :math:`M_0` plus a learned PSD residual:
     :math:`M = \sum_i M_i`, :math:`C\dot q = \sum_i C_i \dot q` (linear in :math:`M`).
 
@@ -362,18 +363,6 @@ class MassMatrixSum(MassMatrix):
         *terms: mass-matrix components with the same ``nq``; the sum must be PD.
     """
 
-    def __init__(self, *terms: MassMatrix):
-        super().__init__()
-        if not terms:
-            raise ShapeError("MassMatrixSum needs at least one term")
-        nqs = {t.nq for t in terms}
-        if len(nqs) != 1:
-            raise ShapeError(f"mass-matrix terms disagree on nq: {[t.nq for t in terms]}")
-        self.terms = nn.ModuleList(terms)
-        self.nq = terms[0].nq
-
-    def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
-        return sum(t.mass_matrix(q) for t in self.terms)
-
-    def coriolis_force(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
-        return sum(t.coriolis_force(q, v) for t in self.terms)
+    contract = MassMatrix
+    mass_matrix = summed("mass_matrix")
+    coriolis_force = summed("coriolis_force")

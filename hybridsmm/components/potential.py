@@ -13,9 +13,9 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from ..exceptions import ShapeError
 from ..pinocchio_bridge import PinocchioRobot
 from ._mlp import MLP, periodic_inputs
+from ._sum import TermSum, summed
 
 __all__ = ["Potential", "PotentialNet", "PinocchioPotential", "ZeroPotential", "PotentialSum"]
 
@@ -108,18 +108,9 @@ class ZeroPotential(Potential):
         return torch.zeros_like(q)
 
 
-class PotentialSum(Potential):
+class PotentialSum(TermSum, Potential):
     r""":math:`V = \sum_i V_i`, e.g. known gravity plus a learned residual (spring)."""
 
-    def __init__(self, *terms: Potential):
-        super().__init__()
-        if not terms or len({t.nq for t in terms}) != 1:
-            raise ShapeError(f"potential terms must share nq, got {[t.nq for t in terms]}")
-        self.terms = nn.ModuleList(terms)
-        self.nq = terms[0].nq
-
-    def potential(self, q: torch.Tensor) -> torch.Tensor:
-        return sum(t.potential(q) for t in self.terms)
-
-    def gradient(self, q: torch.Tensor) -> torch.Tensor:
-        return sum(t.gradient(q) for t in self.terms)
+    contract = Potential
+    potential = summed("potential")
+    gradient = summed("gradient")
