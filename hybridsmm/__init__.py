@@ -25,7 +25,7 @@ from .exceptions import (
 )
 from .integrators import RK4, Euler, Integrator, SemiImplicitEuler, make_integrator, rollout
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
-from .pinocchio_bridge import PinocchioRobot
+from .pinocchio import PinocchioRobot
 from .systems import System
 from .training import Trainer, TrainingConfig
 

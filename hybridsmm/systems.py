@@ -28,7 +28,7 @@ from .components import JointFriction, PinocchioMassMatrix, PinocchioPotential, 
 from .exceptions import UnknownNameError, URDFError
 from .integrators import make_integrator
 from .models import StructuredMechanicalModel
-from .pinocchio_bridge import PinocchioRobot
+from .pinocchio import PinocchioRobot
 from .urdf_tools import read_actuated_joints, validate_urdf
 
 __all__ = [
@@ -107,7 +107,7 @@ class System:
         name: system name (bundled name or the URDF's file stem).
         variant: ``"paper"``, ``"friction"`` or ``"urdf"``.
         urdf_path: the URDF file.
-        robot: the :class:`~hybridsmm.pinocchio_bridge.PinocchioRobot`.
+        robot: the :class:`~hybridsmm.pinocchio.PinocchioRobot`.
         actuated_joints: names of the actuated joints (one input each).
         x_start, x_goal: ``(2 nq,)`` start and goal states of the swing-up task.
         u_limit: input magnitude limit used when evaluating controllers [N or N·m].

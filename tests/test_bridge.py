@@ -326,3 +326,89 @@ def test_rk4_gradient_through_the_bridge_equals_a_hand_written_numpy_vjp():
         lx, lu = loop.step_vjp(x.numpy(), u.numpy(), w.numpy())
         np.testing.assert_allclose(gx.numpy(), lx, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(gu.numpy(), lu, rtol=1e-10, atol=1e-10)
+
+
+def _scaled_inertias(robot, seed):
+    """The robot's inertial parameters with each body scaled by a factor in [0.5, 2] (still
+    physically consistent), as a tensor ``(nb, 10)``."""
+    rng = np.random.default_rng(seed)
+    pi = robot.dynamic_parameters()
+    return torch.from_numpy(pi * rng.uniform(0.5, 2.0, size=(pi.shape[0], 1)))
+
+
+@pytest.mark.parametrize("name", ["double_pendulum", "ur5"])
+def test_the_functions_with_inertial_parameters_agree_with_pinocchio(name):
+    """One set of Functions: on a robot whose inertias follow π, every quantity equals
+    Pinocchio's own aba / crba / rnea / gravity / potential on a model holding those
+    inertias (built here independently); π at the URDF values reproduces the plain robot."""
+    robot = _system(name).robot
+    before = robot.dynamic_parameters()
+    pi = _scaled_inertias(robot, seed=3)
+    ref = robot.model.copy()
+    for k in range(pi.shape[0]):
+        ref.inertias[k + 1] = pin.Inertia.FromDynamicParameters(pi[k].numpy())
+    data = ref.createData()
+    learnable = robot.with_inertial_parameters(lambda: pi)
+    urdf = robot.with_inertial_parameters(lambda: torch.from_numpy(robot.dynamic_parameters()))
+    q, v, tau = _random_states(robot, 4, seed=7)
+    qt, vt, taut = (torch.from_numpy(a) for a in (q, v, tau))
+    with torch.no_grad():
+        ours = {
+            "aba": learnable.aba(qt, vt, taut),
+            "crba": learnable.mass_matrix(qt),
+            "coriolis": learnable.coriolis(qt, vt),
+            "gravity": learnable.gravity(qt),
+            "potential": learnable.potential(qt),
+        }
+        for fn in ("mass_matrix", "gravity", "potential"):  # π round trip: not bitwise
+            assert torch.allclose(getattr(urdf, fn)(qt), getattr(robot, fn)(qt), atol=1e-12)
+        assert torch.allclose(urdf.aba(qt, vt, taut), robot.aba(qt, vt, taut), atol=1e-10)
+    zero = np.zeros(robot.nq)
+    for k in range(4):
+        qp = _pin_config(robot, q[k])
+        crba = pin.crba(ref, data, qp)
+        theirs = {
+            "aba": pin.aba(ref, data, qp, v[k], tau[k]),
+            "crba": np.triu(crba) + np.triu(crba, 1).T,
+            "coriolis": pin.rnea(ref, data, qp, v[k], zero) - pin.rnea(ref, data, qp, zero, zero),
+            "gravity": pin.computeGeneralizedGravity(ref, data, qp),
+            "potential": pin.computePotentialEnergy(ref, data, qp),
+        }
+        for key, value in theirs.items():
+            np.testing.assert_allclose(ours[key][k].numpy(), value, rtol=1e-11, atol=1e-11)
+    np.testing.assert_array_equal(robot.dynamic_parameters(), before)  # the user's model
+
+
+def test_the_functions_gradcheck_with_and_without_inertial_parameters():
+    """The same five Functions pass gradcheck w.r.t. (q, v, tau) with π = None and w.r.t.
+    (q, v, tau, π) with π given."""
+    from hybridsmm.pinocchio import _functions as fn
+
+    plain = _system("acrobot").robot
+    pi0 = _scaled_inertias(plain, seed=1)
+    owner = plain.with_inertial_parameters(lambda: pi0)
+    q, v, tau = (torch.from_numpy(a[:2]).requires_grad_(True) for a in _random_states(plain, 2))
+    pi = pi0.clone().requires_grad_(True)
+    # without π: gradients w.r.t. the inputs of the plain robot
+    assert gradcheck(lambda a, b, c: fn.ABA.apply(plain, a, b, c, None), (q, v, tau))
+    assert gradcheck(lambda a: fn.CRBA.apply(plain, a, None), (q,))
+    assert gradcheck(lambda a, b: fn.Coriolis.apply(plain, a, b, None), (q, v))
+    assert gradcheck(lambda a: fn.Gravity.apply(plain, a, None), (q,))
+    assert gradcheck(lambda a: fn.Potential.apply(plain, a, None), (q,))
+    # with π: gradients w.r.t. the inputs and π of the robot owning its model
+    assert gradcheck(lambda a, b, c, p: fn.ABA.apply(owner, a, b, c, p), (q, v, tau, pi))
+    assert gradcheck(lambda a, p: fn.CRBA.apply(owner, a, p), (q, pi))
+    assert gradcheck(lambda a, b, p: fn.Coriolis.apply(owner, a, b, p), (q, v, pi))
+    assert gradcheck(lambda a, p: fn.Gravity.apply(owner, a, p), (q, pi))
+    assert gradcheck(lambda a, p: fn.Potential.apply(owner, a, p), (q, pi))
+
+
+def test_a_plain_robot_refuses_inertial_parameters():
+    """Passing π to a robot that does not own its model would overwrite the user's model."""
+    from hybridsmm.exceptions import ShapeError
+    from hybridsmm.pinocchio import _functions as fn
+
+    robot = _system("acrobot").robot
+    pi = torch.from_numpy(robot.dynamic_parameters())
+    with pytest.raises(ShapeError, match="with_inertial_parameters"):
+        fn.Gravity.apply(robot, torch.zeros(1, robot.nq, dtype=torch.float64), pi)

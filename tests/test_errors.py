@@ -11,7 +11,7 @@ import torch
 import hybridsmm as hs
 from hybridsmm import components as C
 from hybridsmm import exceptions as E
-from hybridsmm.pinocchio_bridge import PinocchioRobot
+from hybridsmm.pinocchio import PinocchioRobot
 from hybridsmm.urdf_tools import perturb_urdf, read_actuated_joints, validate_urdf
 
 torch.set_num_threads(1)

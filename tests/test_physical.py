@@ -15,9 +15,9 @@ import torch
 
 import hybridsmm as hs
 from hybridsmm import data
-from hybridsmm.components import _inertial_robot as fn
 from hybridsmm.components import physical as ph
 from hybridsmm.exceptions import UnknownNameError
+from hybridsmm.pinocchio import _functions as fn
 from hybridsmm.training import Trainer, TrainingConfig
 from hybridsmm.urdf_tools import perturb_urdf
 
@@ -86,13 +86,13 @@ def test_gradcheck_every_function(name):
     pi = params.dynamic_parameters().detach().clone().requires_grad_(True)
     q, v, tau = (t[:3].clone().requires_grad_(True) for t in _states(system.nq, seed=1))
     gc = torch.autograd.gradcheck
-    assert gc(lambda a, b, c, p: fn._ABA.apply(robot, a, b, c, p), (q, v, tau, pi))
-    assert gc(lambda a, p: fn._CRBA.apply(robot, a, p), (q, pi))
-    assert gc(lambda a, b, p: fn._Coriolis.apply(robot, a, b, p), (q, v, pi))
-    assert gc(lambda a, p: fn._Gravity.apply(robot, a, p), (q, pi))
-    assert gc(lambda a, p: fn._Potential.apply(robot, a, p), (q, pi))
+    assert gc(lambda a, b, c, p: fn.ABA.apply(robot, a, b, c, p), (q, v, tau, pi))
+    assert gc(lambda a, p: fn.CRBA.apply(robot, a, p), (q, pi))
+    assert gc(lambda a, b, p: fn.Coriolis.apply(robot, a, b, p), (q, v, pi))
+    assert gc(lambda a, p: fn.Gravity.apply(robot, a, p), (q, pi))
+    assert gc(lambda a, p: fn.Potential.apply(robot, a, p), (q, pi))
     # the potential is twice differentiable in q (energy-based controllers need it)
-    assert torch.autograd.gradgradcheck(lambda a: fn._Potential.apply(robot, a, pi.detach()), (q,))
+    assert torch.autograd.gradgradcheck(lambda a: fn.Potential.apply(robot, a, pi.detach()), (q,))
 
 
 @pytest.mark.parametrize("kind", ph.PARAMETERIZATIONS)

@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from ..exceptions import NotPositiveDefiniteError, ShapeError
-from ..pinocchio_bridge import PinocchioRobot
+from ..pinocchio import PinocchioRobot
 from ._mlp import MLP, periodic_inputs
 from ._sum import TermSum, summed
 
@@ -289,7 +289,7 @@ class PinocchioMassMatrix(MassMatrix):
     analytic derivatives.
 
     Args:
-        robot: the :class:`~hybridsmm.pinocchio_bridge.PinocchioRobot`.
+        robot: the :class:`~hybridsmm.pinocchio.PinocchioRobot`.
     """
 
     def __init__(self, robot: PinocchioRobot):

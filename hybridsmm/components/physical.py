@@ -46,13 +46,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-import pinocchio as pin
 import torch
 from torch import nn
 
 from ..exceptions import UnknownNameError, URDFError
-from ..pinocchio_bridge import PinocchioRobot
-from ._inertial_robot import _LearnableInertiaRobot
+from ..pinocchio import PinocchioRobot
 from .mass_matrix import PinocchioMassMatrix
 from .potential import PinocchioPotential
 
@@ -100,7 +98,7 @@ class InertialParameters(nn.Module):
     r"""Learnable inertial parameters :math:`\pi` of a robot's bodies (module docstring).
 
     Args:
-        robot: the :class:`~hybridsmm.pinocchio_bridge.PinocchioRobot` whose URDF values
+        robot: the :class:`~hybridsmm.pinocchio.PinocchioRobot` whose URDF values
             are the starting point (its model is copied, never modified).
         parameterization: ``"log_cholesky"`` or ``"scale"``.
         bodies: joint or link names of the bodies to learn (default: every body with
@@ -129,12 +127,10 @@ class InertialParameters(nn.Module):
                 f"unknown inertial parameterization {parameterization!r}; valid: "
                 f"{list(PARAMETERIZATIONS)}"
             )
-        model = robot.model.copy()
-        nb = model.njoints - 1
-        pi0 = np.stack([model.inertias[j].toDynamicParameters() for j in range(1, nb + 1)])
+        pi0 = robot.dynamic_parameters()
         self.parameterization = parameterization
-        self.joint_names = tuple(model.names[j] for j in range(1, nb + 1))
-        self.body_names = tuple(_body_name(model, j) for j in range(1, nb + 1))
+        self.joint_names = robot.joint_names
+        self.body_names = robot.body_names
         learn = pi0[:, 0] > 0
         if bodies is not None:
             valid = set(self.joint_names) | set(self.body_names)
@@ -171,7 +167,7 @@ class InertialParameters(nn.Module):
             U0 = flip @ torch.linalg.cholesky(flip @ J0 @ flip) @ flip  # upper, J0 = U0 U0ᵀ
             flat = U0.reshape(len(idx), 16)[:, list(_U_SLOTS)]
             self.theta = nn.Parameter(torch.cat([flat[:, :4].log(), flat[:, 4:]], -1))
-        self._robot = _LearnableInertiaRobot(model, self, robot.urdf_path)
+        self._robot = robot.with_inertial_parameters(self.dynamic_parameters)
 
     @property
     def robot(self) -> PinocchioRobot:
@@ -218,13 +214,6 @@ class InertialParameters(nn.Module):
             name: {"mass": float(m[k]), "com": c[k].tolist(), "learned": self.learnable_mask[k]}
             for k, name in enumerate(self.body_names)
         }
-
-
-def _body_name(model: pin.Model, joint: int) -> str:
-    for f in model.frames:
-        if f.parentJoint == joint and f.type == pin.FrameType.BODY:
-            return f.name
-    return model.names[joint]
 
 
 class PhysicalMassMatrix(PinocchioMassMatrix):

@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from ..pinocchio_bridge import PinocchioRobot
+from ..pinocchio import PinocchioRobot
 from ._mlp import MLP, periodic_inputs
 from ._sum import TermSum, summed
 

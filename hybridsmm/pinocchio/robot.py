@@ -1,64 +1,41 @@
-"""The only module that calls Pinocchio.
+"""The :class:`PinocchioRobot`: a Pinocchio model in minimal coordinates, its numpy
+kernels (one Pinocchio call per sample) and its differentiable torch API.
 
-It wraps a ``pinocchio.Model`` in :class:`PinocchioRobot`, which works in *minimal
-coordinates*: one generalised coordinate per 1-DoF joint (angle [rad] or displacement
-[m]). Pinocchio stores a continuous joint as ``(cos θ, sin θ)`` (``nq = 2``, ``nv = 1``);
-the conversion happens here, and since Pinocchio's derivatives are taken in the tangent
-space (``nv``), the tangent derivative of a continuous joint equals ``d/dθ``, so analytic
-derivatives pass through unchanged (see ``PINOCCHIO_NOTES.md``).
-
-Every quantity is exposed as a :class:`torch.autograd.Function` whose backward uses
-Pinocchio's analytic derivatives. Batches are flattened and looped over in Python,
-calling Pinocchio once per sample (a few µs each), which is the limit the bridge aims at.
-
-Functions (all batched over leading dims, minimal coordinates):
-
-* ``aba(q, v, tau) -> q̈`` with :math:`\\ddot q = M^{-1}(\\tau - C\\dot q - g)`,
-  backward from ``computeABADerivatives``.
-* ``mass_matrix(q) -> M`` (CRBA), backward through the RNEA derivatives:
-  :math:`\\partial (M e_j)/\\partial q = \\partial\\,\\mathrm{rnea}(q, 0, e_j)/\\partial q
-  - \\partial g/\\partial q`.
-* ``coriolis(q, v) -> C(q, v) v = \\mathrm{rnea}(q, v, 0) - g(q)``, backward from
-  ``computeRNEADerivatives`` minus ``computeGeneralizedGravityDerivatives``.
-* ``gravity(q) -> g(q) = ∇V(q)``, backward from ``computeGeneralizedGravityDerivatives``.
-* ``potential(q) -> V(q)``, backward :math:`\\partial V/\\partial q = g(q)`.
-
-Pinocchio's ``aba``/``rnea`` ignore ``model.damping`` and ``model.friction``; joint friction
-is a separate component (:mod:`hybridsmm.components.dissipation`).
+The kernels (``_np_*``) take flat ``(B, nq)`` float64 arrays and return fresh arrays
+(Pinocchio's returned arrays alias ``data`` and are copied before the next call); the
+autograd Functions of :mod:`hybridsmm.pinocchio._functions` call them.
 """
 
 from __future__ import annotations
 
-import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
 import torch
 
-from .exceptions import (
-    DifferentiabilityError,
-    NonFiniteError,
-    ShapeError,
-    UnknownNameError,
-    URDFError,
-)
+from ..exceptions import NonFiniteError, ShapeError, UnknownNameError, URDFError
+from ._functions import ABA, CRBA, Coriolis, Gravity, Potential
 
 __all__ = ["PinocchioRobot"]
 
-_log = logging.getLogger(__name__)
 
-
-def _to_numpy(t: torch.Tensor, cols: int) -> np.ndarray:
-    return np.ascontiguousarray(t.detach().to("cpu", torch.float64).reshape(-1, cols).numpy())
+def _body_name(model: pin.Model, joint: int) -> str:
+    """Link name of the body that joint ``joint`` moves (the joint's name if it has none)."""
+    for f in model.frames:
+        if f.parentJoint == joint and f.type == pin.FrameType.BODY:
+            return f.name
+    return model.names[joint]
 
 
 class PinocchioRobot:
     """A Pinocchio model in minimal coordinates with differentiable dynamics.
 
     The wrapped ``pinocchio.Model`` is never modified; ``pinocchio.Data`` objects are private
-    caches of this wrapper.
+    caches of this wrapper. :meth:`with_inertial_parameters` makes a robot on a private copy
+    of the model whose inertial parameters follow a torch tensor (learnable inertia); its
+    quantities are then differentiable w.r.t. those parameters too.
 
     Args:
         model: a Pinocchio model whose joints all have one degree of freedom (revolute,
@@ -69,6 +46,7 @@ class PinocchioRobot:
         nq: number of generalised coordinates (= Pinocchio's ``nv``).
         joint_names: names of the 1-DoF joints, in coordinate order.
         angle_mask: ``(nq,)`` booleans, True for revolute/continuous joints.
+        body_names: link name of the body each joint moves, in joint order.
     """
 
     def __init__(self, model: pin.Model, urdf_path: str | None = None):
@@ -96,6 +74,13 @@ class PinocchioRobot:
         self._continuous = np.array(cont)
         # index maps: minimal coordinate i -> Pinocchio q index
         self._idx_q = np.array([model.joints[j].idx_q for j in range(1, model.njoints)])
+        self.body_names: tuple[str, ...] = tuple(
+            _body_name(model, j) for j in range(1, model.njoints)
+        )
+        # learnable inertia (with_inertial_parameters): the source of π and the π last
+        # written into this robot's private model
+        self._inertia_source: Callable[[], torch.Tensor] | None = None
+        self._synced: np.ndarray | None = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -141,6 +126,52 @@ class PinocchioRobot:
     def effort_limit(self) -> np.ndarray:
         """Effort limits from the URDF ``<limit effort>``, ``(nq,)``."""
         return np.array(self.model.effortLimit, dtype=float).copy()
+
+    # ------------------------------------------------------------------ inertial parameters
+    def dynamic_parameters(self) -> np.ndarray:
+        r"""Inertial parameters :math:`\pi` of the bodies, ``(nb, 10)`` (``nb = nq``), in
+        Pinocchio's order :math:`[m, mc_x, mc_y, mc_z, I_{xx}, I_{xy}, I_{yy}, I_{xz}, I_{yz},
+        I_{zz}]` (rotational inertia about the joint frame's origin)."""
+        return np.stack(
+            [self.model.inertias[j].toDynamicParameters() for j in range(1, self.model.njoints)]
+        )
+
+    def with_inertial_parameters(self, source: Callable[[], torch.Tensor]) -> PinocchioRobot:
+        r"""A robot on a private copy of this model whose inertias follow ``source()``.
+
+        Every call of ``aba``, ``mass_matrix``, ``coriolis``, ``gravity`` or ``potential``
+        reads :math:`\pi` = ``source()`` ``(nb, 10)``, writes it into the copy (skipped when
+        unchanged) and is differentiable w.r.t. :math:`\pi` as well as its inputs (through
+        the joint torque regressor :math:`\tau = Y(q, \dot q, \ddot q)\pi`). This robot's
+        model is never modified.
+
+        Args:
+            source: callable returning the current :math:`\pi`, e.g.
+                :meth:`~hybridsmm.components.InertialParameters.dynamic_parameters`.
+        """
+        robot = PinocchioRobot(self.model.copy(), urdf_path=self.urdf_path)
+        robot._inertia_source = source
+        return robot
+
+    def _parameters(self) -> torch.Tensor | None:
+        r"""The current :math:`\pi` for a learnable-inertia robot, else None."""
+        return None if self._inertia_source is None else self._inertia_source()
+
+    def _sync(self, pi: torch.Tensor | None) -> None:
+        r"""Write :math:`\pi` ``(nb, 10)`` into the private model (skipped when unchanged)."""
+        if pi is None:
+            return
+        if self._inertia_source is None:  # never write into a model the user owns
+            raise ShapeError(
+                "inertial parameters were passed to a robot that does not own its model; "
+                "use robot.with_inertial_parameters(source)"
+            )
+        p = pi.detach().to("cpu", torch.float64).numpy()
+        if self._synced is not None and np.array_equal(p, self._synced):
+            return
+        for k in range(p.shape[0]):
+            self.model.inertias[k + 1] = pin.Inertia.FromDynamicParameters(p[k])
+        self._synced = p.copy()
 
     # ------------------------------------------------------------------ coordinates
     def to_pinocchio(self, q: np.ndarray) -> np.ndarray:
@@ -206,22 +237,18 @@ class PinocchioRobot:
             out[k] = pin.crba(m, d, qp[k])
         return np.triu(out) + np.swapaxes(np.triu(out, 1), -1, -2)  # upper triangle -> full
 
-    def _np_crba_vjp(self, q, G):
-        """``dL/dq_k = Σ_ij G_ij ∂M_ij/∂q_k`` using RNEA derivatives at unit accelerations."""
+    def _np_crba_jacobian(self, q):
+        """``[b, i, j, k] = ∂M_ij/∂q_k``: RNEA derivatives at unit accelerations minus ∂g."""
         m, d = self.model, self._data
         qp = self._pin_batch(q)
         n = self.nq
-        zero = np.zeros(n)
-        out = np.zeros((q.shape[0], n))
-        eye = np.eye(n)
-        for k in range(q.shape[0]):
-            dg = pin.computeGeneralizedGravityDerivatives(m, d, qp[k]).copy()
-            acc = np.zeros(n)
+        zero, eye = np.zeros(n), np.eye(n)
+        out = np.empty((q.shape[0], n, n, n))
+        for b in range(q.shape[0]):
+            dg = pin.computeGeneralizedGravityDerivatives(m, d, qp[b]).copy()
             for j in range(n):
-                dtau_dq, _, _ = pin.computeRNEADerivatives(m, d, qp[k], zero, eye[j])
-                # column j of M differentiated: (n_i, n_k)
-                acc += G[k, :, j] @ (dtau_dq - dg)
-            out[k] = acc
+                dtau_dq, _, _ = pin.computeRNEADerivatives(m, d, qp[b], zero, eye[j])
+                out[b, :, j, :] = dtau_dq - dg
         return out
 
     def _np_coriolis(self, q, v, derivatives: bool):
@@ -270,6 +297,24 @@ class PinocchioRobot:
             out[k] = pin.computePotentialEnergy(m, d, qp[k])
         return out
 
+    def _np_regressors(self, q, v, a):
+        """Joint torque regressors :math:`Y(q, \\dot q, \\ddot q)` per sample, ``(B, nq, 10 nb)``."""
+        m, d = self.model, self._data
+        qp = self._pin_batch(q)
+        out = np.empty((q.shape[0], self.nq, 10 * (m.njoints - 1)))
+        for k in range(q.shape[0]):
+            out[k] = pin.computeJointTorqueRegressor(m, d, qp[k], v[k], a[k])
+        return out
+
+    def _np_potential_regressor(self, q):
+        """:math:`r(q)` with :math:`V = r(q)^\\top \\pi`, per sample, ``(B, 10 nb)``."""
+        m, d = self.model, self._data
+        qp = self._pin_batch(q)
+        out = np.empty((q.shape[0], 10 * (m.njoints - 1)))
+        for k in range(q.shape[0]):
+            out[k] = pin.computePotentialEnergyRegressor(m, d, qp[k])
+        return out
+
     # ------------------------------------------------------------------ torch API
     def _check(self, name: str, t: torch.Tensor) -> None:
         if not isinstance(t, torch.Tensor):
@@ -296,29 +341,29 @@ class PinocchioRobot:
         for n, t in (("q", q), ("v", v), ("tau", tau)):
             self._check(n, t)
         q, v, tau = torch.broadcast_tensors(q, v, tau)
-        return _ABA.apply(self, q, v, tau)
+        return ABA.apply(self, q, v, tau, self._parameters())
 
     def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
         """Joint-space inertia matrix :math:`M(q)` (CRBA), ``(..., nq, nq)`` [kg, kg·m²]."""
         self._check("q", q)
-        return _CRBA.apply(self, q)
+        return CRBA.apply(self, q, self._parameters())
 
     def coriolis(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """Coriolis and centrifugal force :math:`C(q,\\dot q)\\dot q`, ``(..., nq)``."""
         self._check("q", q)
         self._check("v", v)
         q, v = torch.broadcast_tensors(q, v)
-        return _Coriolis.apply(self, q, v)
+        return Coriolis.apply(self, q, v, self._parameters())
 
     def gravity(self, q: torch.Tensor) -> torch.Tensor:
         """Generalised gravity :math:`g(q) = \\nabla V(q)`, ``(..., nq)``."""
         self._check("q", q)
-        return _Gravity.apply(self, q)
+        return Gravity.apply(self, q, self._parameters())
 
     def potential(self, q: torch.Tensor) -> torch.Tensor:
         """Gravitational potential energy :math:`V(q)` [J], ``(...)``."""
         self._check("q", q)
-        return _Potential.apply(self, q)
+        return Potential.apply(self, q, self._parameters())
 
     def selection_matrix(self, actuated: Sequence[str]) -> np.ndarray:
         """``(nq, nu)`` matrix with a 1 at (joint, actuator) for each actuated joint name."""
@@ -326,115 +371,3 @@ class PinocchioRobot:
         for j, name in enumerate(actuated):
             S[self.joint_index(name), j] = 1.0
         return S
-
-
-def _first_order_only(name: str) -> None:
-    """Refuse double backward loudly instead of returning silently incomplete derivatives.
-
-    The backward passes below contract constant Jacobians from Pinocchio, so their results
-    are not differentiable again; autograd runs a backward with grad mode on exactly when
-    ``create_graph=True`` was asked for.
-    """
-    if torch.is_grad_enabled():
-        raise DifferentiabilityError(
-            f"{name}: Pinocchio-backed terms have analytic first derivatives only; second "
-            "derivatives (create_graph=True, Hessians) are not available. Use finite "
-            "differences of first derivatives (hybridsmm.trajopt falls back to them), or "
-            "a learned/parametric component if you need them"
-        )
-
-
-def _back(t: np.ndarray, like: torch.Tensor, shape) -> torch.Tensor:
-    return torch.from_numpy(t).to(device=like.device, dtype=like.dtype).reshape(shape)
-
-
-# Each Function: forward calls the numpy kernel (with derivatives when a gradient will be
-# needed) and saves the Jacobians; backward contracts them with the incoming gradient.
-class _ABA(torch.autograd.Function):
-    # d q̈ = (∂q̈/∂q) dq + (∂q̈/∂v) dv + M⁻¹ dτ  (computeABADerivatives)
-    @staticmethod
-    def forward(ctx, robot, q, v, tau):
-        n = robot.nq
-        args = [_to_numpy(t, n) for t in (q, v, tau)]
-        if not any(ctx.needs_input_grad[1:]):
-            a = robot._np_aba(*args, derivatives=False)
-            ctx.jac = None
-        else:
-            a, dq, dv, minv = robot._np_aba(*args, derivatives=True)
-            ctx.jac = tuple(torch.from_numpy(j).to(q.dtype) for j in (dq, dv, minv))
-        ctx.shape = q.shape
-        return _back(a, q, q.shape)
-
-    @staticmethod
-    def backward(ctx, g):
-        _first_order_only("_ABA")
-        n = g.shape[-1]
-        gf = g.reshape(-1, 1, n).to("cpu")
-        grads = [(gf @ j).reshape(ctx.shape).to(g.device) for j in ctx.jac]
-        return (None, *grads)
-
-
-class _CRBA(torch.autograd.Function):
-    # dL/dq = Σ_ij G_ij ∂M_ij/∂q, via RNEA derivatives (see PinocchioRobot._np_crba_vjp)
-    @staticmethod
-    def forward(ctx, robot, q):
-        n = robot.nq
-        qn = _to_numpy(q, n)
-        ctx.robot, ctx.qn, ctx.shape = robot, qn, q.shape
-        return _back(robot._np_crba(qn), q, (*q.shape, n))
-
-    @staticmethod
-    def backward(ctx, G):
-        _first_order_only("_CRBA")
-        n = ctx.robot.nq
-        Gn = G.detach().to("cpu", torch.float64).reshape(-1, n, n).numpy()
-        return None, _back(ctx.robot._np_crba_vjp(ctx.qn, Gn), G, ctx.shape)
-
-
-class _Coriolis(torch.autograd.Function):
-    # d(Cq̇) = (∂rnea/∂q − ∂g/∂q) dq + ∂rnea/∂v dv at zero acceleration
-    @staticmethod
-    def forward(ctx, robot, q, v):
-        n = robot.nq
-        c, dq, dv = robot._np_coriolis(_to_numpy(q, n), _to_numpy(v, n), derivatives=True)
-        ctx.jac = (torch.from_numpy(dq).to(q.dtype), torch.from_numpy(dv).to(q.dtype))
-        ctx.shape = q.shape
-        return _back(c, q, q.shape)
-
-    @staticmethod
-    def backward(ctx, g):
-        _first_order_only("_Coriolis")
-        n = g.shape[-1]
-        gf = g.reshape(-1, 1, n).to("cpu")
-        return (None, *[(gf @ j).reshape(ctx.shape).to(g.device) for j in ctx.jac])
-
-
-class _Gravity(torch.autograd.Function):
-    # dg = (∂g/∂q) dq  (computeGeneralizedGravityDerivatives)
-    @staticmethod
-    def forward(ctx, robot, q):
-        n = robot.nq
-        gq, dg = robot._np_gravity(_to_numpy(q, n), derivatives=True)
-        ctx.jac = torch.from_numpy(dg).to(q.dtype)
-        ctx.shape = q.shape
-        return _back(gq, q, q.shape)
-
-    @staticmethod
-    def backward(ctx, g):
-        _first_order_only("_Gravity")
-        n = g.shape[-1]
-        return None, (g.reshape(-1, 1, n).to("cpu") @ ctx.jac).reshape(ctx.shape).to(g.device)
-
-
-class _Potential(torch.autograd.Function):
-    # dV = g(q)ᵀ dq. Differentiable twice: backward calls the gravity Function.
-    @staticmethod
-    def forward(ctx, robot, q):
-        ctx.robot = robot
-        ctx.save_for_backward(q)
-        return _back(robot._np_potential(_to_numpy(q, robot.nq)), q, q.shape[:-1])
-
-    @staticmethod
-    def backward(ctx, g):
-        (q,) = ctx.saved_tensors
-        return None, g.unsqueeze(-1) * _Gravity.apply(ctx.robot, q)
