@@ -257,6 +257,48 @@ def test_mass_matrix_sum_is_the_sum_of_terms():
     )
 
 
+def test_term_sum_checks_kind_and_dimensions():
+    """One generic sum: every kind's sum refuses no term, a term of another kind, and
+    terms that disagree on their dimensions (``(nq, nu)`` for input matrices)."""
+    with pytest.raises(hs.exceptions.ShapeError, match="at least one Potential"):
+        C.PotentialSum()
+    with pytest.raises(hs.exceptions.ShapeError, match="sums MassMatrix terms"):
+        C.MassMatrixSum(C.CholeskyMassMatrixNet(2), C.ZeroPotential(2))
+    with pytest.raises(
+        hs.exceptions.ShapeError, match=r"disagree on nq, nu: \[\(2, 1\), \(2, 2\)\]"
+    ):
+        C.InputMatrixSum(C.InputMatrixNet(2, 1), C.InputMatrixNet(2, 2))
+    s = C.InputMatrixSum(C.SelectionInputMatrix(3, [0, 2]), C.InputMatrixNet(3, 2))
+    assert (s.nq, s.nu) == (3, 2) and isinstance(s, C.InputMatrix | C.TermSum)
+
+
+def test_a_new_kind_gets_its_sum_by_declaration():
+    """``summed`` declares the additive methods of a user's own term kind."""
+
+    class Stiffness(torch.nn.Module):  # a contract: K(q) q
+        nq: int
+
+        def stiffness(self, q):
+            raise NotImplementedError
+
+    class LinearSpring(Stiffness):
+        def __init__(self, k):
+            super().__init__()
+            self.nq, self.k = 2, k
+
+        def stiffness(self, q):
+            return self.k * q
+
+    class StiffnessSum(C.TermSum, Stiffness):
+        contract = Stiffness
+        stiffness = C.summed("stiffness")
+
+    total = StiffnessSum(LinearSpring(2.0), LinearSpring(0.5))
+    q = _rand(3, 2)
+    torch.testing.assert_close(total.stiffness(q), 2.5 * q)
+    assert len(list(total.terms)) == 2 and total.nq == 2
+
+
 # ---------------------------------------------------------------------- other terms
 def test_potential_net_gradient_and_sum():
     torch.manual_seed(0)
