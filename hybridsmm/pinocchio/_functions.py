@@ -85,8 +85,29 @@ def _vjp(grad: torch.Tensor, jac: _Jacobian | None) -> torch.Tensor | None:
 
 
 def _backward(name: str, ctx, grad: torch.Tensor) -> tuple:
+    """Every first-order backward: the shared contraction for each saved Jacobian."""
     _first_order_only(name)
     return (None, *(_vjp(grad, j) for j in ctx.jacobians))
+
+
+def _forward(ctx, robot: PinocchioRobot, kernel, inputs, pi, pi_jacobian) -> torch.Tensor:
+    """Forward of a Function whose kernel returns its value and, with ``derivatives``, the
+    Jacobians w.r.t. each of ``inputs`` (``(B, n, n)`` each): the plain kernel when no
+    gradient is needed, else the value and the Jacobians autograd will contract, with
+    ``pi_jacobian(args, value, jacobians) -> (B, n, 10 nb)`` when :math:`\\pi` needs one."""
+    robot._sync(pi)
+    q = inputs[0]
+    args = [_to_numpy(t, robot.nq) for t in inputs]
+    need = ctx.needs_input_grad[1:]
+    ctx.jacobians = ()
+    if not any(need):
+        return _back(kernel(*args, derivatives=False), q, q.shape)
+    value, *jacs = kernel(*args, derivatives=True)
+    ctx.jacobians = (
+        *(_Jacobian(J, t) if n else None for J, t, n in zip(jacs, inputs, need, strict=False)),
+        _Jacobian(pi_jacobian(args, value, jacs), pi, shared=True) if need[-1] else None,
+    )
+    return _back(value, q, q.shape)
 
 
 class ABA(torch.autograd.Function):
@@ -94,24 +115,10 @@ class ABA(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, robot: PinocchioRobot, q, v, tau, pi):
-        n = robot.nq
-        robot._sync(pi)
-        args = [_to_numpy(t, n) for t in (q, v, tau)]
-        need = ctx.needs_input_grad
-        ctx.jacobians = ()
-        if not any(need[1:]):
-            return _back(robot._np_aba(*args, derivatives=False), q, q.shape)
-        a, da_dq, da_dv, minv = robot._np_aba(*args, derivatives=True)
-        jpi = None
-        if need[4]:
-            jpi = _Jacobian(-minv @ robot._np_regressors(args[0], args[1], a), pi, shared=True)
-        ctx.jacobians = (
-            _Jacobian(da_dq, q) if need[1] else None,
-            _Jacobian(da_dv, v) if need[2] else None,
-            _Jacobian(minv, tau) if need[3] else None,
-            jpi,
-        )
-        return _back(a, q, q.shape)
+        def pi_jacobian(args, a, jacs):  # −M⁻¹ Y(q, q̇, q̈), M⁻¹ = ∂q̈/∂τ
+            return -jacs[2] @ robot._np_regressors(args[0], args[1], a)
+
+        return _forward(ctx, robot, robot._np_aba, (q, v, tau), pi, pi_jacobian)
 
     # Jacobians (per sample): ∂q̈/∂q and ∂q̈/∂q̇ from computeABADerivatives, ∂q̈/∂τ = M⁻¹.
     # π: at fixed (q, q̇, τ), τ = ID(q, q̇, q̈; π) = Y(q, q̇, q̈) π; differentiating,
@@ -162,25 +169,12 @@ class Coriolis(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, robot: PinocchioRobot, q, v, pi):
-        n = robot.nq
-        robot._sync(pi)
-        qn, vn = _to_numpy(q, n), _to_numpy(v, n)
-        need = ctx.needs_input_grad
-        ctx.jacobians = ()
-        if not any(need[1:]):
-            return _back(robot._np_coriolis(qn, vn, derivatives=False), q, q.shape)
-        c, dc_dq, dc_dv = robot._np_coriolis(qn, vn, derivatives=True)
-        jpi = None
-        if need[3]:
-            zero = np.zeros_like(qn)
-            y = robot._np_regressors(qn, vn, zero) - robot._np_regressors(qn, zero, zero)
-            jpi = _Jacobian(y, pi, shared=True)
-        ctx.jacobians = (
-            _Jacobian(dc_dq, q) if need[1] else None,
-            _Jacobian(dc_dv, v) if need[2] else None,
-            jpi,
-        )
-        return _back(c, q, q.shape)
+        def pi_jacobian(args, c, jacs):  # Y(q, q̇, 0) − Y(q, 0, 0)
+            zero = np.zeros_like(args[0])
+            Y = robot._np_regressors
+            return Y(args[0], args[1], zero) - Y(args[0], zero, zero)
+
+        return _forward(ctx, robot, robot._np_coriolis, (q, v), pi, pi_jacobian)
 
     # ∂(Cq̇)/∂q = ∂ID(q, q̇, 0)/∂q − ∂g/∂q, ∂(Cq̇)/∂q̇ = ∂ID(q, q̇, 0)/∂q̇ (RNEA derivatives at
     # zero acceleration); Cq̇ = (Y(q, q̇, 0) − Y(q, 0, 0)) π, so ∂(Cq̇)/∂π is that regressor
@@ -195,20 +189,11 @@ class Gravity(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, robot: PinocchioRobot, q, pi):
-        n = robot.nq
-        robot._sync(pi)
-        qn = _to_numpy(q, n)
-        need = ctx.needs_input_grad
-        ctx.jacobians = ()
-        if not any(need[1:]):
-            return _back(robot._np_gravity(qn, derivatives=False), q, q.shape)
-        gq, dg = robot._np_gravity(qn, derivatives=True)
-        jpi = None
-        if need[2]:
-            zero = np.zeros_like(qn)
-            jpi = _Jacobian(robot._np_regressors(qn, zero, zero), pi, shared=True)
-        ctx.jacobians = (_Jacobian(dg, q) if need[1] else None, jpi)
-        return _back(gq, q, q.shape)
+        def pi_jacobian(args, g, jacs):  # Y(q, 0, 0)
+            zero = np.zeros_like(args[0])
+            return robot._np_regressors(args[0], zero, zero)
+
+        return _forward(ctx, robot, robot._np_gravity, (q,), pi, pi_jacobian)
 
     # ∂g/∂q from computeGeneralizedGravityDerivatives; g = Y(q, 0, 0) π, so ∂g/∂π = Y(q, 0, 0).
     @staticmethod
