@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from .components import (
+    MLP,
     ConstantInputMatrix,
     Dissipation,
     GeneralizedForce,
@@ -37,8 +38,8 @@ from .components import (
     PinocchioPotential,
     Potential,
     ZeroDissipation,
+    periodic_inputs,
 )
-from .components._mlp import MLP, periodic_inputs
 from .exceptions import NonFiniteError, ShapeError, StructureError
 
 __all__ = ["DynamicsModel", "StructuredMechanicalModel", "BlackBoxModel", "check_inputs"]

@@ -3,7 +3,7 @@
 .. math::  M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = \\tilde F(q,\\dot q) + B(q) u
 """
 
-from ._mlp import MLP
+from ._mlp import MLP, periodic_inputs
 from ._sum import TermSum, summed
 from .dissipation import Dissipation, DissipationNet, DissipationSum, JointFriction, ZeroDissipation
 from .force import ControlAffineForce, ForceNet, GeneralizedForce
@@ -27,6 +27,7 @@ from .potential import PinocchioPotential, Potential, PotentialNet, PotentialSum
 
 __all__ = [
     "MLP",
+    "periodic_inputs",
     "TermSum",
     "summed",
     "MassMatrix",

@@ -21,15 +21,10 @@ states its Jacobians.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 import torch
 
 from ..exceptions import DifferentiabilityError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from .robot import PinocchioRobot
 
 __all__ = ["ABA", "CRBA", "Coriolis", "Gravity", "Potential"]
 
@@ -90,7 +85,7 @@ def _backward(name: str, ctx, grad: torch.Tensor) -> tuple:
     return (None, *(_vjp(grad, j) for j in ctx.jacobians))
 
 
-def _forward(ctx, robot: PinocchioRobot, kernel, inputs, pi, pi_jacobian) -> torch.Tensor:
+def _forward(ctx, robot, kernel, inputs, pi, pi_jacobian) -> torch.Tensor:
     """Forward of a Function whose kernel returns its value and, with ``derivatives``, the
     Jacobians w.r.t. each of ``inputs`` (``(B, n, n)`` each): the plain kernel when no
     gradient is needed, else the value and the Jacobians autograd will contract, with
@@ -114,7 +109,7 @@ class ABA(torch.autograd.Function):
     r""":math:`\ddot q = \mathrm{ABA}(q, \dot q, \tau; \pi) = M^{-1}(\tau - C\dot q - g)`."""
 
     @staticmethod
-    def forward(ctx, robot: PinocchioRobot, q, v, tau, pi):
+    def forward(ctx, robot, q, v, tau, pi):
         def pi_jacobian(args, a, jacs):  # −M⁻¹ Y(q, q̇, q̈), M⁻¹ = ∂q̈/∂τ
             return -jacs[2] @ robot._np_regressors(args[0], args[1], a)
 
@@ -133,7 +128,7 @@ class CRBA(torch.autograd.Function):
     r""":math:`M(q; \pi)` (CRBA), ``(..., n, n)``."""
 
     @staticmethod
-    def forward(ctx, robot: PinocchioRobot, q, pi):
+    def forward(ctx, robot, q, pi):
         n = robot.nq
         robot._sync(pi)
         qn = _to_numpy(q, n)
@@ -168,7 +163,7 @@ class Coriolis(torch.autograd.Function):
     r""":math:`C(q, \dot q; \pi)\dot q = \mathrm{ID}(q, \dot q, 0) - g(q)`."""
 
     @staticmethod
-    def forward(ctx, robot: PinocchioRobot, q, v, pi):
+    def forward(ctx, robot, q, v, pi):
         def pi_jacobian(args, c, jacs):  # Y(q, q̇, 0) − Y(q, 0, 0)
             zero = np.zeros_like(args[0])
             Y = robot._np_regressors
@@ -188,7 +183,7 @@ class Gravity(torch.autograd.Function):
     r""":math:`g(q; \pi) = \nabla V(q) = \mathrm{ID}(q, 0, 0)`."""
 
     @staticmethod
-    def forward(ctx, robot: PinocchioRobot, q, pi):
+    def forward(ctx, robot, q, pi):
         def pi_jacobian(args, g, jacs):  # Y(q, 0, 0)
             zero = np.zeros_like(args[0])
             return robot._np_regressors(args[0], zero, zero)
@@ -205,7 +200,7 @@ class Potential(torch.autograd.Function):
     r""":math:`V(q; \pi) = r(q)^\top \pi` [J], ``(...)``."""
 
     @staticmethod
-    def forward(ctx, robot: PinocchioRobot, q, pi):
+    def forward(ctx, robot, q, pi):
         robot._sync(pi)
         qn = _to_numpy(q, robot.nq)
         ctx.robot = robot
