@@ -40,7 +40,7 @@ from .exceptions import (
 )
 from .integrators import RK4, Euler, Integrator, SemiImplicitEuler, make_integrator, rollout
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
-from .pinocchio_bridge import PinocchioRobot
+from .pinocchio import PinocchioRobot
 from .protocol import paper_widths
 from .systems import System
 from .training import BatchedTrainer, Ensemble, Trainer, TrainingConfig, train_ensemble

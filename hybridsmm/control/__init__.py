@@ -1,7 +1,5 @@
 r"""Control with learned, known and hybrid models.
 
-* :mod:`~hybridsmm.control.linearize`: batched discrete Jacobians :math:`A_k, B_k` of a
-  model's integrator step along a trajectory.
 * :mod:`~hybridsmm.control.lqr` / :mod:`~hybridsmm.control.tvlqr`: infinite-horizon LQR at
   a goal (DARE) and time-varying LQR tracking of a nominal trajectory.
 * :mod:`~hybridsmm.control.feedback_linearization`: computed torque (fully actuated) and
@@ -12,6 +10,9 @@ r"""Control with learned, known and hybrid models.
   explicit saturation; :mod:`~hybridsmm.control.evaluation`: scoring a policy on the true
   system (the TVLQR weight grid search over it is
   :mod:`hybridsmm.experiments.tvlqr_grid`).
+
+The controllers linearise a model with :func:`hybridsmm.linearization.discrete_jacobians`
+(batched :math:`A_k, B_k` of its integrator step along a trajectory).
 """
 
 from .. import protocol
@@ -27,7 +28,6 @@ from .feedback_linearization import (
     inverse_dynamics,
     require_structure,
 )
-from .linearize import discrete_jacobians
 from .lqr import (
     LQRPolicy,
     LQRSolution,
@@ -52,7 +52,6 @@ from .tvlqr import TVLQRLinearization, TVLQRPolicy, tvlqr, tvlqr_gains
 SWING_UP_PRESETS = protocol.SWING_UP_PRESETS
 
 __all__ = [
-    "discrete_jacobians",
     "weight_matrix",
     "unstabilizable_modes",
     "solve_dare",

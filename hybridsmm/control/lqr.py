@@ -28,8 +28,8 @@ import torch
 
 from ..angles import state_difference
 from ..exceptions import NonFiniteError, ShapeError, SolverError
+from ..linearization import discrete_jacobians
 from ..weights import weight_matrix
-from .linearize import discrete_jacobians
 from .policies import Policy
 
 __all__ = [

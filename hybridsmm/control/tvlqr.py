@@ -27,8 +27,8 @@ import torch
 
 from ..angles import state_difference
 from ..exceptions import NonFiniteError, ShapeError, SolverError
+from ..linearization import discrete_jacobians
 from ..weights import weight_matrix
-from .linearize import discrete_jacobians
 from .lqr import LQRPolicy, _model_mask, lqr, solve_dare
 from .policies import Policy
 

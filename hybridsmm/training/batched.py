@@ -52,7 +52,7 @@ from ..exceptions import BatchingError, DataError, NonFiniteError
 from ..integrators import Integrator, make_integrator
 from ..metrics import prediction_loss
 from ..models import DynamicsModel
-from ..pinocchio_bridge import PinocchioRobot
+from ..pinocchio import PinocchioRobot
 from ..scaling import calibrate
 from ._stacked_optim import StackedAdamW, clip_grad_norm_rows_
 from .checkpoint import model_signature
@@ -70,7 +70,7 @@ _HISTORY_KEYS = ("train_loss", "val_loss", "lr", "epoch_time_s", "skipped_steps"
 
 def _integrator_step(integrator: Integrator, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
     """The one call of the integrator's unchecked step (inputs are checked once, up front)."""
-    return integrator._step(x, u)
+    return integrator.step_unchecked(x, u)
 
 
 class _Rollout(nn.Module):
