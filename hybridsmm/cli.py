@@ -165,6 +165,7 @@ def _sweep(args: argparse.Namespace) -> int:
         workers=args.workers,
         address=args.address,
         progress=not args.no_progress,
+        batch=not args.no_batch,
     )
     print(json.dumps({"study": study.name, "results": str(args.results), **counts}))
     if args.report:
@@ -274,6 +275,12 @@ def _add_sweep(sub) -> None:
     p.add_argument("--address", default=None, help="Ray cluster address (executor ray)")
     p.add_argument("--report", action="store_true", help="write Fig. 2, Table 1 and summary")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--no-batch",
+        action="store_true",
+        help="train every generalization cell alone (default: the seeds of a structured "
+        "model train together, same results up to round-off)",
+    )
     p.set_defaults(func=_sweep)
 
 

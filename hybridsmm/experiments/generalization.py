@@ -34,12 +34,14 @@ from ..data import paper_test_set, sample_transitions, train_val_split
 from ..exceptions import DataError
 from ..metrics import evaluate_model
 from ..systems import load as load_system
-from ..training import Trainer, TrainingConfig
+from ..training import BatchedTrainer, Trainer, TrainingConfig
 from .artifacts import load_results, model_weights_path, save_trained_model
 from .report import generalization_table, plot_fig2
 
 __all__ = [
     "run_generalization",
+    "run_generalization_batch",
+    "run_cells",
     "plot_generalization",
 ]
 
@@ -90,6 +92,101 @@ def run_generalization(
         a JSON-serialisable dict with ``config``, ``metrics`` (``test_mse`` and the rest of
         :func:`~hybridsmm.metrics.evaluate_model`), ``training`` and ``timings``.
     """
+    job = _prepare(
+        system,
+        model,
+        n_train,
+        seed,
+        epochs,
+        variant,
+        n_test,
+        patience,
+        val_fraction,
+        hidden,
+        progress,
+        periodic,
+        config,
+    )
+    res = Trainer(job["net"], job["cfg"]).fit(job["train"], job["val"])
+    return _report(job, res, keep_history, model_out)
+
+
+def run_generalization_batch(
+    system: str,
+    model: str,
+    n_train: int,
+    seeds: Sequence[int],
+    epochs: int = 2000,
+    *,
+    variant: str = "paper",
+    n_test: int | None = None,
+    patience: int | None = 500,
+    val_fraction: float = 0.1,
+    hidden: Sequence[int] | None = None,
+    progress: bool | None = None,
+    keep_history: bool = True,
+    model_outs: Sequence[str | os.PathLike | None] | None = None,
+    periodic: bool = False,
+    **config: Any,
+) -> list[dict]:
+    """:func:`run_generalization` for several seeds at once, trained as one vectorised
+    computation (:class:`~hybridsmm.training.BatchedTrainer`).
+
+    Each seed's data, initialisation, shuffling, optimiser state and early stopping are its
+    own, and each result equals that of :func:`run_generalization` with the same seed up to
+    round-off (tested). ``model_outs``: one weights path (or ``None``) per seed.
+
+    Returns:
+        one result dict per seed, in the order of ``seeds``.
+    """
+    seeds = [int(s) for s in seeds]
+    outs = list(model_outs) if model_outs is not None else [None] * len(seeds)
+    if len(outs) != len(seeds):
+        raise DataError(f"{len(outs)} model_outs for {len(seeds)} seeds")
+    jobs = [
+        _prepare(
+            system,
+            model,
+            n_train,
+            seed,
+            epochs,
+            variant,
+            n_test,
+            patience,
+            val_fraction,
+            hidden,
+            progress,
+            periodic,
+            config,
+        )
+        for seed in seeds
+    ]
+    t0 = time.perf_counter()
+    results = BatchedTrainer([j["net"] for j in jobs], [j["cfg"] for j in jobs]).fit(
+        [j["train"] for j in jobs], [j["val"] for j in jobs]
+    )
+    _log.info("trained %d %s models together in %.1f s", len(jobs), model, time.perf_counter() - t0)
+    return [
+        _report(j, r, keep_history, out, batch=len(jobs))
+        for j, r, out in zip(jobs, results, outs, strict=True)
+    ]
+
+
+def _prepare(
+    system,
+    model,
+    n_train,
+    seed,
+    epochs,
+    variant,
+    n_test,
+    patience,
+    val_fraction,
+    hidden,
+    progress,
+    periodic,
+    config,
+) -> dict:
     t0 = time.perf_counter()
     sys_ = load_system(system, variant=variant)
     full = sample_transitions(sys_, n_train, seed)
@@ -99,10 +196,37 @@ def run_generalization(
     torch.manual_seed(seed)
     net = build_model(model, sys_, hidden=hidden, periodic=periodic)
     cfg = TrainingConfig(epochs=epochs, patience=patience, seed=seed, progress=progress, **config)
-    res = Trainer(net, cfg).fit(train, val)
+    return {
+        "t0": t0,
+        "t_data": t_data,
+        "system": system,
+        "sys": sys_,
+        "variant": variant,
+        "model": model,
+        "n_train": n_train,
+        "seed": seed,
+        "epochs": epochs,
+        "patience": patience,
+        "hidden": hidden,
+        "periodic": periodic,
+        "train": train,
+        "val": val,
+        "test": test,
+        "net": net,
+        "cfg": cfg,
+    }
+
+
+def _report(job: dict, res, keep_history: bool, model_out, batch: int = 1) -> dict:
+    net, cfg, hidden, test = job["net"], job["cfg"], job["hidden"], job["test"]
     if model_out is not None:
         save_trained_model(
-            net, model_out, kind=model, system=sys_, periodic=periodic, hidden=hidden
+            net,
+            model_out,
+            kind=job["model"],
+            system=job["sys"],
+            periodic=job["periodic"],
+            hidden=hidden,
         )
     t1 = time.perf_counter()
     metrics = evaluate_model(net, test)
@@ -114,34 +238,35 @@ def run_generalization(
         "epochs_run": res.epochs_run,
         "stopped_early": res.stopped_early,
         "n_parameters": sum(p.numel() for p in net.learnable_parameters()),
+        "batched_with": int(batch),
     }
     if keep_history:
         training["history"] = {k: res.history[k] for k in ("train_loss", "val_loss")}
     return {
         "experiment": "generalization",
         "config": {
-            "system": system,
-            "variant": variant,
-            "model": model,
-            "n_train": int(n_train),
-            "n_fit": len(train),
-            "n_val": len(val),
+            "system": job["system"],
+            "variant": job["variant"],
+            "model": job["model"],
+            "n_train": int(job["n_train"]),
+            "n_fit": len(job["train"]),
+            "n_val": len(job["val"]),
             "n_test": len(test),
-            "seed": int(seed),
-            "epochs": int(epochs),
-            "patience": patience,
+            "seed": int(job["seed"]),
+            "epochs": int(job["epochs"]),
+            "patience": job["patience"],
             "hidden": list(hidden) if hidden is not None else None,
-            "periodic": bool(periodic),
+            "periodic": bool(job["periodic"]),
             "training": cfg.to_dict(),
         },
         "metrics": {"test_mse": metrics["mse"], **metrics},
         "training": training,
         "timings": {
-            "data_s": t_data,
+            "data_s": job["t_data"],
             "train_s": res.timings["total_s"],
             "per_epoch_s": res.timings["per_epoch_s"],
             "eval_s": t_eval,
-            "total_s": time.perf_counter() - t0,
+            "total_s": time.perf_counter() - job["t0"],
             "threads": torch.get_num_threads(),
         },
         "environment": {"torch": torch.__version__, "python": platform.python_version()},
@@ -166,6 +291,26 @@ def run_cell(
     kwargs.setdefault("progress", False)
     return run_generalization(
         system, model, n_train, seed, epochs, keep_history=False, model_out=out, **kwargs
+    )
+
+
+def run_cells(params: Sequence[dict], results_dir: str = "results") -> list[dict]:
+    """Sweep cells that differ only in ``seed``, trained together
+    (:func:`run_generalization_batch`); one result per cell, in order."""
+    first = {k: v for k, v in params[0].items() if k != "seed"}
+    for p in params[1:]:
+        if {k: v for k, v in p.items() if k != "seed"} != first:
+            raise DataError("cells trained together may differ only in their seed")
+    kw = dict(first)
+    system, model, n_train = kw.pop("system"), kw.pop("model"), kw.pop("n_train")
+    seeds = [p["seed"] for p in params]
+    outs = [
+        model_weights_path(results_dir, system, model, n_train, s, kw.get("periodic", False))
+        for s in seeds
+    ]
+    kw.setdefault("progress", False)
+    return run_generalization_batch(
+        system, model, n_train, seeds, keep_history=False, model_outs=outs, **kw
     )
 
 

@@ -55,6 +55,10 @@ __all__ = [
     "run_study",
     "run_cell",
     "compute_cell",
+    "run_cells",
+    "compute_cells",
+    "BATCH_RUNNERS",
+    "BATCH_MODELS",
     "cell_path",
     "PRESETS",
 ]
@@ -67,6 +71,16 @@ CELL_RUNNERS: dict[str, str] = {
     "generalization": "hybridsmm.experiments.generalization:run_cell",
     "swingup": "hybridsmm.experiments.swingup:run_cell",
 }
+#: cell kind -> "module:function" running several cells that differ only in their seed as
+#: one vectorised training (:class:`~hybridsmm.training.BatchedTrainer`); each result equals
+#: the one-cell runner's up to round-off
+BATCH_RUNNERS: dict[str, str] = {
+    "generalization": "hybridsmm.experiments.generalization:run_cells",
+}
+#: model kinds whose seeds train faster together than one at a time on a CPU
+#: (``benchmarks/bench_ensemble.py``, 1 thread: SMM-C 1.07x with 5 models and 1.45x with 20;
+#: the BBNN 0.94x and 0.87x, so its cells run one at a time)
+BATCH_MODELS = ("smmc", "smm")
 #: executors of :func:`run_study`
 EXECUTORS = ("local", "ray")
 
@@ -222,6 +236,60 @@ def run_cell(kind: str, params: dict, results_dir: str) -> dict:
     return record
 
 
+def compute_cells(kind: str, params: list[dict], results_dir: str) -> list[dict]:
+    """Several cells of one kind that differ only in ``seed``, computed together by the
+    kind's :data:`BATCH_RUNNERS` entry (one cell: :func:`compute_cell`). If the batched run
+    fails, the cells are computed one at a time, so a batch never costs a result."""
+    if len(params) == 1 or kind not in BATCH_RUNNERS:
+        return [compute_cell(kind, p, results_dir) for p in params]
+    import torch
+
+    torch.set_num_threads(1)
+    module, func = BATCH_RUNNERS[kind].split(":")
+    t0 = time.perf_counter()
+    try:
+        results = getattr(importlib.import_module(module), func)(
+            [dict(p) for p in params], results_dir=str(results_dir)
+        )
+    except Exception as err:  # e.g. one model diverged: fall back, one cell at a time
+        _log.warning("batched %s cells failed (%r); running them one at a time", kind, err)
+        return [compute_cell(kind, p, results_dir) for p in params]
+    share = (time.perf_counter() - t0) / len(params)
+    return [
+        {
+            "cell": {"kind": kind, "id": Cell(kind, p).id, "params": dict(p)},
+            "result": r,
+            "elapsed_s": share,
+        }
+        for p, r in zip(params, results, strict=True)
+    ]
+
+
+def run_cells(kind: str, params: list[dict], results_dir: str) -> list[dict]:
+    """:func:`compute_cells`, then write each record (atomically)."""
+    records = compute_cells(kind, params, results_dir)
+    store = ResultStore(results_dir)
+    for p, rec in zip(params, records, strict=True):
+        store.put(Cell(kind, p), rec)
+    return records
+
+
+def _units(cells: list[Cell], batch: bool) -> list[list[Cell]]:
+    """Cells grouped into units of work: with ``batch``, the cells of a batchable kind and
+    model that differ only in ``seed`` form one unit; every other cell is its own."""
+    if not batch:
+        return [[c] for c in cells]
+    groups: dict[Any, list[Cell]] = {}
+    for i, c in enumerate(cells):
+        if c.kind in BATCH_RUNNERS and c.params.get("model") in BATCH_MODELS:
+            rest = {k: v for k, v in c.params.items() if k != "seed"}
+            key: Any = (c.kind, json.dumps(rest, sort_keys=True, default=str))
+        else:
+            key = i
+        groups.setdefault(key, []).append(c)
+    return list(groups.values())
+
+
 def _order(cells: Iterable[Cell]) -> list[Cell]:
     # generalization before swing-up (swing-up cells reuse the trained models)
     return sorted(cells, key=lambda c: 0 if c.kind == "generalization" else 1)
@@ -234,6 +302,7 @@ def run_study(
     workers: int | None = None,
     address: str | None = None,
     progress: bool = True,
+    batch: bool = True,
 ) -> dict[str, int]:
     """Run every cell of a study that has no result yet.
 
@@ -244,6 +313,8 @@ def run_study(
         workers: parallel jobs (default: number of cores).
         address: Ray cluster address (``None`` starts a local Ray instance).
         progress: show a tqdm bar.
+        batch: train the seeds of a generalization cell together (:data:`BATCH_MODELS`;
+            the same results up to round-off, faster on a CPU for the structured models).
 
     Returns:
         counts ``{"done": ..., "skipped": ..., "failed": ...}``.
@@ -268,10 +339,11 @@ def run_study(
     for phase in phases:
         if not phase:
             continue
+        units = _units(phase, batch)
         if executor == "local":
-            failures += _run_local(phase, results_dir, workers, bar)
+            failures += _run_local(units, results_dir, workers, bar)
         else:
-            failures += _run_ray(phase, results_dir, workers, address, bar)
+            failures += _run_ray(units, results_dir, workers, address, bar)
     bar.close()
     counts = {"done": len(todo) - len(failures), "skipped": skipped, "failed": len(failures)}
     if failures:
@@ -282,30 +354,35 @@ def run_study(
     return counts
 
 
-def _run_local(cells, results_dir, workers, bar):
+def _run_local(units, results_dir, workers, bar):
     failures = []
+
+    def job(unit):
+        return run_cells(unit[0].kind, [dict(c.params) for c in unit], str(results_dir))
+
     if workers == 1:
-        for c in cells:
+        for unit in units:
             try:
-                run_cell(c.kind, dict(c.params), str(results_dir))
+                job(unit)
             except Exception as err:  # reported together at the end
-                failures.append((c, err))
-            bar.update()
+                failures += [(c, err) for c in unit]
+            bar.update(len(unit))
         return failures
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = {
-            pool.submit(run_cell, c.kind, dict(c.params), str(results_dir)): c for c in cells
+            pool.submit(run_cells, u[0].kind, [dict(c.params) for c in u], str(results_dir)): u
+            for u in units
         }
         for fut in as_completed(futures):
             try:
                 fut.result()
             except Exception as err:
-                failures.append((futures[fut], err))
-            bar.update()
+                failures += [(c, err) for c in futures[fut]]
+            bar.update(len(futures[fut]))
     return failures
 
 
-def _run_ray(cells, results_dir, workers, address, bar):
+def _run_ray(units, results_dir, workers, address, bar):
     try:
         import ray
     except ImportError as err:
@@ -319,20 +396,23 @@ def _run_ray(cells, results_dir, workers, address, bar):
         else:
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
         started = True
-    remote = ray.remote(num_cpus=1)(compute_cell)
-    refs = {remote.remote(c.kind, dict(c.params), str(results_dir)): c for c in cells}
+    remote = ray.remote(num_cpus=1)(compute_cells)
+    refs = {
+        remote.remote(u[0].kind, [dict(c.params) for c in u], str(results_dir)): u for u in units
+    }
     failures = []
     pending = list(refs)
     try:
         while pending:
             ready, pending = ray.wait(pending, num_returns=1)
-            cell = refs[ready[0]]
+            unit = refs[ready[0]]
             try:
-                record = ray.get(ready[0])
-                ResultStore(results_dir).put(cell, record)  # written by the driver
+                records = ray.get(ready[0])
+                for cell, record in zip(unit, records, strict=True):
+                    ResultStore(results_dir).put(cell, record)  # written by the driver
             except Exception as err:
-                failures.append((cell, err))
-            bar.update()
+                failures += [(c, err) for c in unit]
+            bar.update(len(unit))
     finally:
         if started:
             ray.shutdown()

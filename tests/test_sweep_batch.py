@@ -1,0 +1,52 @@
+"""The sweep trains a structured model's seeds together with the same results as alone."""
+
+import json
+
+import pytest
+import torch
+
+from hybridsmm.experiments import generalization, sweep
+
+
+def test_batched_generalization_equals_one_at_a_time(tmp_path):
+    kw = dict(epochs=3, patience=None, n_test=256, keep_history=True, progress=False)
+    together = generalization.run_generalization_batch("cartpole", "smmc", 96, [0, 1], **kw)
+    for seed, res in zip([0, 1], together, strict=True):
+        alone = generalization.run_generalization("cartpole", "smmc", 96, seed, **kw)
+        torch.testing.assert_close(
+            torch.tensor(res["training"]["history"]["val_loss"]),
+            torch.tensor(alone["training"]["history"]["val_loss"]),
+            rtol=1e-9,
+            atol=0,
+        )
+        assert res["metrics"]["test_mse"] == pytest.approx(alone["metrics"]["test_mse"], rel=1e-8)
+        assert res["training"]["batched_with"] == 2
+
+
+def test_sweep_groups_seeds_of_structured_models_only(tmp_path):
+    cells = [
+        sweep.Cell("generalization", {"system": "cartpole", "model": m, "n_train": 64, "seed": s})
+        for m in ("smmc", "bbnn")
+        for s in (0, 1, 2)
+    ]
+    units = sweep._units(cells, batch=True)
+    sizes = sorted(len(u) for u in units)
+    assert sizes == [1, 1, 1, 3]
+    assert all(len(u) == 1 for u in sweep._units(cells, batch=False))
+
+
+def test_batched_sweep_writes_every_cell_and_resumes(tmp_path):
+    study = tmp_path / "s.toml"
+    study.write_text(
+        '[study]\nname = "t"\n[generalization]\nsystems = ["cartpole"]\nmodels = ["smmc"]\n'
+        "sizes = [64]\nseeds = [0, 1]\nepochs = 2\nn_test = 128\n"
+    )
+    st = sweep.load_study(study)
+    counts = sweep.run_study(st, tmp_path / "r", workers=1, progress=False)
+    assert counts == {"done": 2, "skipped": 0, "failed": 0}
+    files = sorted((tmp_path / "r" / "generalization").glob("*.json"))
+    assert len(files) == 2
+    seeds = {json.loads(f.read_text())["result"]["config"]["seed"] for f in files}
+    assert seeds == {0, 1}
+    again = sweep.run_study(st, tmp_path / "r", workers=1, progress=False)
+    assert again == {"done": 0, "skipped": 2, "failed": 0}
