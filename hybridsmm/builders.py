@@ -75,7 +75,8 @@ def smmc(
 
     Args:
         nq, nu: coordinates and inputs.
-        hidden: widths of every network; activation: their activation.
+        hidden: widths of every network.
+        activation: their activation.
         angle_mask: ``(nq,)`` True for angular coordinates (wrapped errors).
         periodic: feed the angular coordinates (``angle_mask``) to every network as
             ``(cos q_i, sin q_i)`` instead of raw ``q`` (the paper feeds raw ``q``). The

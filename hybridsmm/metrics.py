@@ -151,7 +151,8 @@ def discrete_jacobians(
 
     Args:
         model: continuous model or integrator.
-        x: states ``(N, 2 nq)``; u: inputs ``(N, nu)``.
+        x: states ``(N, 2 nq)``.
+        u: inputs ``(N, nu)``.
         dt: time step [s] when ``model`` is continuous.
         integrator: integrator name when ``model`` is continuous.
         batch_size: samples per autograd pass (memory only).

@@ -88,7 +88,9 @@ class DynamicsModel(nn.Module, ABC):
         r""":math:`\ddot q(q, \dot q, u)`, ``(..., nq)`` [rad/s² or m/s²].
 
         Args:
-            q: ``(..., nq)`` positions; v: ``(..., nq)`` velocities; u: ``(..., nu)`` inputs.
+            q: ``(..., nq)`` positions.
+            v: ``(..., nq)`` velocities.
+            u: ``(..., nu)`` inputs.
         """
         check_inputs(self.nq, self.nu, q=q, v=v, u=u)
         return self._acceleration(q, v, u)
@@ -97,7 +99,8 @@ class DynamicsModel(nn.Module, ABC):
         r""":math:`\dot x = [\dot q, \ddot q]`, ``(..., 2 nq)``.
 
         Args:
-            x: ``(..., 2 nq)`` state; u: ``(..., nu)`` input (broadcast against ``x``).
+            x: ``(..., 2 nq)`` state.
+            u: ``(..., nu)`` input (broadcast against ``x``).
         """
         check_inputs(self.nq, self.nu, x=x, u=u)
         return self._state_derivative(x, u)
@@ -283,7 +286,8 @@ class BlackBoxModel(DynamicsModel):
     r"""The paper's black-box baseline (BBNN): :math:`\ddot q = \mathrm{MLP}([q, \dot q, u])`.
 
     Args:
-        nq: coordinates; nu: inputs.
+        nq: coordinates.
+        nu: inputs.
         hidden: widths (paper: ``(128, 128, 128)``; double cart-pole ``(256,)*4``).
         activation: MLP activation.
         angle_mask: optional ``(nq,)`` metadata.

@@ -51,8 +51,10 @@ class InputMatrixNet(InputMatrix):
     """Neural ``B(q)``: an MLP on ``q`` reshaped to ``(nq, nu)`` (paper widths ``(32,)*3``).
 
     Args:
-        nq: coordinates; nu: inputs.
-        hidden: hidden widths; activation: MLP activation.
+        nq: coordinates.
+        nu: inputs.
+        hidden: hidden widths.
+        activation: MLP activation.
         periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
             as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
             in the paper).

@@ -210,7 +210,8 @@ def swing_up_policy(
         actuated: actuated coordinates (default: the model's selection matrix).
         dt: control period [s] (zero-order hold on the plant).
         Q, R: LQR weights.
-        r_in, r_out: switch radii; weights: ``(2 nq,)`` :math:`W` (default ones).
+        r_in, r_out: switch radii.
+        weights: ``(2 nq,)`` :math:`W` (default ones).
         u_limit: saturation of the switched output (the parts do not clip, so the
             returned policy's ``saturation`` report counts every clipped step).
         lqr_model: linearise another model for the LQR (default ``model``).

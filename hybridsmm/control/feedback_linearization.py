@@ -233,7 +233,8 @@ class LocalAffineComputedTorque(_Tracking):
         reference, kp, kd, dt, u_limit, cond_max, angle_mask: as
             :class:`ComputedTorqueController`.
         iterations: Newton steps (1 = the affine approximation at :math:`u = 0`).
-        jacobian: ``"autograd"`` or ``"central"``; fd_step: the finite-difference step.
+        jacobian: ``"autograd"`` or ``"central"``.
+        fd_step: the finite-difference step.
     """
 
     def __init__(
@@ -367,7 +368,8 @@ class PartialFeedbackLinearization:
         r"""Input and passive acceleration for a commanded actuated acceleration.
 
         Args:
-            x: ``(..., 2 nq)``; qdd_a: ``(..., na)`` commanded :math:`\ddot q_a`.
+            x: ``(..., 2 nq)``.
+            qdd_a: ``(..., na)`` commanded :math:`\ddot q_a`.
 
         Returns:
             ``u (..., nu)`` and the model's resulting :math:`\ddot q_p` ``(..., np)``.

@@ -114,7 +114,9 @@ def solve_dare(A, B, Q, R) -> LQRSolution:
     """Solve the discrete algebraic Riccati equation and return the LQR gain.
 
     Args:
-        A: ``(nx, nx)``; B: ``(nx, nu)``; Q: PSD weight (scalar, diagonal or matrix);
+        A: ``(nx, nx)``.
+        B: ``(nx, nu)``.
+        Q: PSD weight (scalar, diagonal or matrix).
         R: PD weight.
 
     Raises:
@@ -170,7 +172,8 @@ class LQRPolicy(Policy):
 
     Args:
         K: ``(nu, 2 nq)`` gain.
-        x_goal: ``(2 nq,)``; u_goal: ``(nu,)`` (default zero).
+        x_goal: ``(2 nq,)``.
+        u_goal: ``(nu,)`` (default zero).
         angle_mask: ``(nq,)`` angles wrapped in the error (default none).
         u_limit: saturation (see :class:`~hybridsmm.control.policies.Policy`).
         solution: the :class:`LQRSolution` it came from (kept for reporting).

@@ -287,7 +287,9 @@ def closed_loop_rk4(
         controller: a :class:`Controller` (saturated via :meth:`Controller.at_time`) or a
             callable ``(x, t) -> u``.
         x0: ``(..., 2 nq)`` initial state.
-        dt: step [s]; steps: number of steps; t0: initial time [s].
+        dt: step [s].
+        steps: number of steps.
+        t0: initial time [s].
 
     Returns:
         ``ts (steps+1,)``, ``xs (steps+1, ..., 2 nq)``, ``us (steps, ..., nu)`` (the input at

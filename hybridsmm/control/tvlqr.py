@@ -39,7 +39,8 @@ def tvlqr_gains(A, B, Q, R, Q_F) -> tuple[np.ndarray, np.ndarray]:
     """Backward discrete Riccati recursion.
 
     Args:
-        A: ``(N, nx, nx)``; B: ``(N, nx, nu)`` Jacobians at the knots ``k < N``.
+        A: ``(N, nx, nx)``.
+        B: ``(N, nx, nu)`` Jacobians at the knots ``k < N``.
         Q: state weight (scalar, ``(nx,)`` or ``(nx, nx)``), PSD.
         R: input weight, PD. Q_F: terminal weight, PSD.
 
@@ -85,7 +86,8 @@ class TVLQRPolicy(Policy):
     r"""Tracking policy :math:`u = \bar u_k + K_k (x \ominus \bar x_k)`, then a final policy.
 
     Args:
-        xs_nom: ``(N+1, 2 nq)`` nominal states; us_nom: ``(N, nu)`` nominal inputs.
+        xs_nom: ``(N+1, 2 nq)`` nominal states.
+        us_nom: ``(N, nu)`` nominal inputs.
         K: ``(N, nu, 2 nq)`` gains.
         final: policy used for ``k >= N`` (e.g. an :class:`~hybridsmm.control.lqr.LQRPolicy`
             at the goal); ``None`` keeps the last gain around :math:`\bar x_N`.
@@ -182,7 +184,8 @@ def tvlqr(
 
     Args:
         integrator: the design model's discrete step (e.g. ``RK4(learned, 0.05)``).
-        xs_nom: ``(N+1, 2 nq)``; us_nom: ``(N, nu)``.
+        xs_nom: ``(N+1, 2 nq)``.
+        us_nom: ``(N, nu)``.
         Q, R, Q_F: weights (the final LQR uses ``Q``, ``R``).
         x_goal: goal (default ``xs_nom[-1]``).
         final_lqr: hand over to an infinite-horizon LQR at the goal after the horizon.
@@ -217,10 +220,14 @@ class TVLQRLinearization:
     Plain arrays only, so it can be sent to worker processes.
 
     Attributes:
-        xs: ``(N+1, nx)`` nominal states; us: ``(N, nu)`` nominal inputs.
-        A: ``(N, nx, nx)``; B: ``(N, nx, nu)`` Jacobians along the nominal.
-        A_goal: ``(nx, nx)``; B_goal: ``(nx, nu)`` Jacobians at the goal.
-        x_goal: ``(nx,)``; u_goal: ``(nu,)`` (zero).
+        xs: ``(N+1, nx)`` nominal states.
+        us: ``(N, nu)`` nominal inputs.
+        A: ``(N, nx, nx)``.
+        B: ``(N, nx, nu)`` Jacobians along the nominal.
+        A_goal: ``(nx, nx)``.
+        B_goal: ``(nx, nu)`` Jacobians at the goal.
+        x_goal: ``(nx,)``.
+        u_goal: ``(nu,)`` (zero).
         angle_mask: ``(nq,)`` angles wrapped in the errors.
     """
 

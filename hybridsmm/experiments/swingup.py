@@ -82,7 +82,9 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
     default architecture.
 
     Args:
-        kind: model kind; system: the :class:`~hybridsmm.systems.System`; path: the file.
+        kind: model kind.
+        system: the :class:`~hybridsmm.systems.System`.
+        path: the file.
         periodic: if given, the file must hold a model with that ``periodic`` option.
 
     Raises:

@@ -177,8 +177,10 @@ def tvlqr_grid_search(
     Args:
         system: the :class:`~hybridsmm.systems.System` (plant, start, goal).
         model: the design model (learned or true) whose RK4 Jacobians define the gains.
-        xs_nom: ``(N+1, 2 nq)``; us_nom: ``(N, nu)`` nominal from trajectory optimisation.
-        dt: step [s]; q_values, r_values, qf_values: the grid (default: the paper's
+        xs_nom: ``(N+1, 2 nq)``.
+        us_nom: ``(N, nu)`` nominal from trajectory optimisation.
+        dt: step [s].
+        q_values, r_values, qf_values: the grid (default: the paper's
             :data:`hybridsmm.protocol.TVLQR_GRID`; restrict it for speed).
         steps: evaluation rollout length (protocol: 99 steps).
         u_limit: rollout clipping; ``"system"`` (default): ``system.u_limit`` (200).

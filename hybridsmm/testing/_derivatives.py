@@ -68,7 +68,8 @@ def check_jacobian(
     Args:
         fn: callable of tensors returning one tensor.
         inputs: a tensor or a sequence of tensors (float64).
-        atol, rtol: tolerances; eps: finite-difference step.
+        atol, rtol: tolerances.
+        eps: finite-difference step.
         name: shown in the error message.
 
     Returns:

@@ -189,7 +189,9 @@ def rk4_step(f: Dynamics, x: torch.Tensor, u: torch.Tensor, dt: float) -> torch.
 
     Args:
         f: state derivative ``(..., nx), (..., nu) -> (..., nx)``.
-        x: ``(..., nx)`` states; u: ``(..., nu)`` inputs; dt: step ``h`` [s].
+        x: ``(..., nx)`` states.
+        u: ``(..., nu)`` inputs.
+        dt: step ``h`` [s].
     """
     k1 = f(x, u)
     k2 = f(x + 0.5 * dt * k1, u)

@@ -67,10 +67,14 @@ class QPStep:
     """One subproblem solution.
 
     Attributes:
-        ok: ProxQP reported ``PROXQP_SOLVED``; d: step ``(n,)``; y: ``(m,)`` equality and
-        w: ``(n,)`` bound multipliers; iterations: ProxQP iterations; elastic: which QP;
-        curvature: :math:`d^\\top H d` (on the lifted variables); infeasible: ProxQP
-        reported a primal-infeasible QP.
+        ok: ProxQP reported ``PROXQP_SOLVED``.
+        d: step ``(n,)``.
+        y: ``(m,)`` equality multipliers.
+        w: ``(n,)`` bound multipliers.
+        iterations: ProxQP iterations.
+        elastic: which QP.
+        curvature: :math:`d^\\top H d` (on the lifted variables).
+        infeasible: ProxQP reported a primal-infeasible QP.
     """
 
     ok: bool
@@ -188,7 +192,9 @@ class SubproblemQP:
         """Set the QP matrices' values at ``z``; return the NLP constraint Jacobian ``(m, n)``.
 
         Args:
-            z: ``(n,)`` iterate; element_jac: ``(B, mr, nb)``; blocks: ``(B, nh, nh)``
+            z: ``(n,)`` iterate.
+            element_jac: ``(B, mr, nb)``.
+            blocks: ``(B, nh, nh)``
                 constraint-curvature blocks or ``None``.
         """
         jv = np.r_[element_jac.ravel(), self._lin_vals]
@@ -209,7 +215,9 @@ class SubproblemQP:
         factorisation (banded when the variable layout is, as for trajectories).
 
         Args:
-            z: iterate; blocks: ``(B, nh, nh)`` element blocks; element_jac: ``(B, mr, nb)``;
+            z: iterate.
+            blocks: ``(B, nh, nh)`` element blocks.
+            element_jac: ``(B, mr, nb)``.
             active: indices of the variables at an active bound.
         """
         n = self.n

@@ -46,7 +46,8 @@ class LinearModel(nn.Module):
     r"""A linear system :math:`\dot x = A x + B u` with ``x = [q, v]``.
 
     Args:
-        A: ``(2nq, 2nq)``; B: ``(2nq, nu)``.
+        A: ``(2nq, 2nq)``.
+        B: ``(2nq, nu)``.
     """
 
     def __init__(self, A, B) -> None:

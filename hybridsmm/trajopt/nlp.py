@@ -63,7 +63,8 @@ class StructuredNLP(ABC):
             ``b*mr .. b*mr+mr-1`` of the constraint vector ``[c_1; ..; c_B; A z - a]``.
         curvature_index: ``(nh,)`` positions within ``element_cols`` of the variables in
             which the element is nonlinear (its Hessian lives there). Default: all.
-        linear_matrix: ``(m_lin, n)`` sparse ``A``; linear_rhs: ``(m_lin,)`` ``a``.
+        linear_matrix: ``(m_lin, n)`` sparse ``A``.
+        linear_rhs: ``(m_lin,)`` ``a``.
         elastic_rows: rows the elastic QP relaxes with ℓ1 slacks (default all; an NLP
             whose other rows are always linearly feasible may list fewer).
     """
@@ -117,7 +118,8 @@ class StructuredNLP(ABC):
         r"""Hessians :math:`\nabla^2 (y_b^\top c_b)` ``(B, nh, nh)`` on ``curvature_index``.
 
         Args:
-            z: ``(n,)`` point; weights: ``(B, mr)`` multipliers :math:`y_b`.
+            z: ``(n,)`` point.
+            weights: ``(B, mr)`` multipliers :math:`y_b`.
         """
         raise NotImplementedError(
             f"{type(self).__name__} has no exact second derivatives; "
@@ -202,11 +204,13 @@ class SQPOptions:
             cartpole/furuta/acrobot RK4 shooting; Hermite–Simpson): κ = 0: 12/21/13;
             15/21/12. κ = 0.01: 10/22/13; 8/26/32. κ = 0.1: 7/44/22; 8/54/94. No value wins
             everywhere, so the default keeps the floor off.
-        armijo: sufficient-decrease constant; backtrack: step shrink factor;
-            min_step: smallest step length before ``LINE_SEARCH_FAILURE``.
+        armijo: sufficient-decrease constant.
+        backtrack: step shrink factor.
+        min_step: smallest step length before ``LINE_SEARCH_FAILURE``.
         second_order_correction: try one SOC step when the full step is rejected.
         hessian_regularization: added to the QP Hessian diagonal.
-        qp_tolerance: ProxQP ``eps_abs``; qp_max_iterations: ProxQP ``max_iter`` and
+        qp_tolerance: ProxQP ``eps_abs``.
+        qp_max_iterations: ProxQP ``max_iter`` and
             ``max_iter_in`` (bounds the work of one QP).
         qp_mu_eq: ProxQP's initial equality proximal parameter ``default_mu_eq`` (its
             default 1e-3 cost 2-4x more ProxQP iterations on collocation QPs than 1e-7).
@@ -268,11 +272,16 @@ class IterationRecord:
     """One SQP iteration, measured at its start point ``z_k`` and its accepted step.
 
     Attributes:
-        objective: :math:`f(z_k)`; max_defect: :math:`\\|c(z_k)\\|_\\infty`;
-        kkt: KKT residual at ``z_k``; step_norm: :math:`\\|\\alpha d\\|_\\infty`;
+        objective: :math:`f(z_k)`.
+        max_defect: :math:`\\|c(z_k)\\|_\\infty`.
+        kkt: KKT residual at ``z_k``.
+        step_norm: :math:`\\|\\alpha d\\|_\\infty`.
         merit, merit_trial: :math:`\\phi_\\nu` at ``z_k`` and at the accepted point (same ν);
-        alpha: accepted step length; penalty: ν; elastic: the elastic QP was used;
-        slack: ℓ1 norm of the elastic slacks; qp_iterations: ProxQP iterations;
+        alpha: accepted step length.
+        penalty: ν.
+        elastic: the elastic QP was used.
+        slack: ℓ1 norm of the elastic slacks.
+        qp_iterations: ProxQP iterations.
         hessian_modification: ``""`` (exact Hessian used as is), ``"shift"`` (element
             blocks shifted by δI) or ``"projection"`` (blocks projected onto the PSD cone),
             see :class:`HessianApproximation`.
@@ -314,7 +323,8 @@ class SQPResult:
         objective: :math:`f(z)`.
         kkt_residual: max of stationarity and complementarity (∞-norm) at ``z``.
         constraint_violation: ``(m,)`` equality residuals :math:`[c(z); Az - a]` at ``z``.
-        multipliers: ``(m,)`` equality multipliers; bound_multipliers: ``(n,)`` (positive
+        multipliers: ``(m,)`` equality multipliers.
+        bound_multipliers: ``(n,)`` (positive
             at active upper bounds).
         iterations: SQP iterations taken.
         history: one :class:`IterationRecord` per iteration.

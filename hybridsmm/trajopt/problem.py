@@ -48,7 +48,8 @@ class TrajectoryProblem:
     Attributes:
         model: a ``torch.nn.Module`` with int ``nq``, ``nu`` and
             ``state_derivative(x (..., 2nq), u (..., nu)) -> (..., 2nq)`` in float64.
-        x0: ``(nx,)`` start state; xg: ``(nx,)`` goal state.
+        x0: ``(nx,)`` start state.
+        xg: ``(nx,)`` goal state.
         horizon: ``T`` [s]. num_knots: ``N`` knots, ``N - 1`` segments.
         Q: running state weight, ``R``: running input weight (PD), ``QF``: terminal weight;
             each a scalar (times I), a diagonal vector or a full matrix.

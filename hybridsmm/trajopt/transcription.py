@@ -55,7 +55,8 @@ class TrajectoryTranscription(StructuredNLP):
         problem: the trajectory problem.
 
     Attributes:
-        x_index: ``(N, nx)`` positions of the states in ``z``; u_index: ``(N_u, nu)``.
+        x_index: ``(N, nx)`` positions of the states in ``z``.
+        u_index: ``(N_u, nu)``.
     """
 
     #: whether the last knot carries an input (``N_u = N``) or not (``N_u = N - 1``)
