@@ -15,7 +15,7 @@ ours/IPOPT and ours/SciPy, and where our time goes. ``--json PATH`` writes the f
 :mod:`hybridsmm.trajopt._reference_models`; ``--model library`` loads the package's true
 cartpole lazily (``hybridsmm.systems.load("cartpole")``); ``--model module:factory`` calls any
 zero-argument factory returning a model. IPOPT always runs on the closed form, which the
-library's URDF cartpole must reproduce (PAPER_PROTOCOL.md §2).
+library's URDF cartpole must reproduce (docs/protocol.rst, the systems).
 
 Run: ``python benchmarks/bench_trajopt.py --json results/bench_trajopt.json``
 """

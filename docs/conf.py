@@ -2,13 +2,17 @@
 
 Build (warnings are errors, as in CI)::
 
-    sphinx-build -W --keep-going -b html docs docs/_build/html
+    sphinx-build -W -n --keep-going -b html docs docs/_build/html
 
-The gallery runs every ``examples/*.py --quick`` at build time (about half a minute on two
-cores; cached until an example or the package changes). ``HYBRIDSMM_DOCS_RUN_EXAMPLES=0``
-builds without running them.
+The gallery (sphinx-gallery) does not run the examples: each page shows the committed
+outputs of a full-size run (``docs/results/examples/NAME/``, regenerated with the command on
+the page), and CI runs every example's ``--quick`` smoke path in the test suite
+(``tests/test_control_examples.py``). A full-size run takes minutes to an hour on two cores,
+too long for each docs build, and a quick run is a smoke test, not a result.
 """
 
+import contextlib
+import io
 import os
 import sys
 
@@ -26,9 +30,9 @@ extensions = [
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
+    "sphinx_gallery.gen_gallery",
+    "sphinxarg.ext",
     "api_links",
-    "gallery",
-    "cli_help",
 ]
 
 # autodoc: members in __all__ order, documented members only; type hints in the text
@@ -40,19 +44,45 @@ napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
 napoleon_use_ivar = True  # "Attributes:" as fields: no duplicates of documented properties
-nitpicky = False
+nitpicky = True  # every cross-reference must resolve (CI builds with -W -n)
+# The build is offline (no intersphinx inventories), so references to other projects' types
+# in signatures (torch.Tensor, numpy.ndarray, pathlib.Path, ...) have no target: they stay
+# plain text. Every reference to a hybridsmm name must resolve.
+nitpick_ignore_regex = [
+    (
+        r"py:.*",
+        r"(torch|numpy|scipy|pin|pinocchio|yourdfpy|collections|pathlib|os|enum|types"
+        r"|argparse|concurrent|typing|abc)(\..*)?",
+    ),
+]
 
-# gallery (docs/_ext/gallery.py)
-gallery_examples_dir = "../examples"
-gallery_output_dir = "generated/gallery"
-gallery_args = ["--quick"]
-gallery_first = ["furuta_prior"]
-gallery_run = os.environ.get("HYBRIDSMM_DOCS_RUN_EXAMPLES", "1") != "0"
-gallery_timeout = 600
+# gallery: sphinx-gallery renders examples/*.py (docstring, code, downloadable script and
+# notebook) without executing them (filename_pattern matches no file); the figure and the
+# printed numbers on each page are the committed outputs of a full-size run, and the
+# thumbnail is that figure (``# sphinx_gallery_thumbnail_path`` in the example).
+sphinx_gallery_conf = {
+    "examples_dirs": "../examples",
+    "gallery_dirs": "generated/gallery",
+    "filename_pattern": r"^$",
+    "remove_config_comments": True,
+    "download_all_examples": False,
+    "show_memory": False,
+    "show_signature": False,
+}
 
-html_theme = "alabaster"
-html_theme_options = {"description": "Structured Mechanical Models", "fixed_sidebar": True}
+# command line: sphinx-argparse reads hybridsmm.cli.build_parser. build_parser() registers the
+# experiment subcommands only once main() has loaded their modules, so load them first.
+import hybridsmm.cli  # noqa: E402
+
+with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
+    hybridsmm.cli.main(["--help"])
+
+# maths: MathJax 3 served from _static (docs/_static/mathjax), no CDN
+mathjax_path = "mathjax/tex-chtml.js"
+
+html_theme = "furo"
+html_title = "hybridsmm"
 html_static_path = ["_static"]
 html_css_files = ["hybridsmm.css"]
-exclude_patterns = ["_build", "_ext"]
+exclude_patterns = ["_build", "_ext", "results/**/*.txt"]
 suppress_warnings = ["autosummary.import_cycle"]

@@ -1,8 +1,11 @@
-"""Energy-based swing-up and LQR balance of the true Furuta pendulum (or cart-pole), using
-the energies of a *learned* SMM-C.
+"""Energy-based swing-up with the energies of a learned SMM-C
+============================================================
+
+Swing-up and LQR balance of the true Furuta pendulum (or cart-pole), using the energies of
+a *learned* SMM-C.
 
 A fully learned SMM-C (networks for M, V, B and F̃, paper widths) is fitted to transitions
-of the true system drawn with the paper's sampler (PAPER_PROTOCOL.md §3-4, shorter
+of the true system drawn with the paper's sampler (:doc:`/protocol`, shorter
 training). Its own kinetic and potential energies drive the Åström–Furuta pumping law
 realised by collocated partial feedback linearisation of *its* M, h, B
 (:class:`hybridsmm.control.EnergySwingUp`); near the upright a discrete LQR designed on

@@ -1,4 +1,5 @@
-"""Computed-torque tracking with a learned hybrid model versus a black-box network.
+"""Computed-torque tracking with a learned hybrid model versus a black-box network
+================================================================================
 
 The plant is the double pendulum of example-robot-data with both joints actuated, plus
 joint friction that its URDF prior does not know (viscous 0.01 N·m·s/rad and smooth Coulomb

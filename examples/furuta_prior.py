@@ -1,4 +1,5 @@
-"""Prior knowledge from a URDF: learn a Furuta pendulum with friction from little data.
+"""Prior knowledge from a URDF: a Furuta pendulum with friction from little data
+================================================================================
 
 The true system is the Furuta pendulum with joint friction (variant ``friction``). The
 URDF describes its rigid body but not its friction. Four models learn from 256 and 1024
@@ -70,7 +71,7 @@ def build(key: str, system: hs.System, wrong: hs.System, periodic: bool) -> hs.D
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny budget for CI (< 1 min)")
     parser.add_argument("--steps", type=int, default=None, help="optimiser steps per model")
     parser.add_argument("--out", type=Path, default=Path("results/furuta_prior"))

@@ -245,11 +245,13 @@ def _examples() -> list[Path]:
 
 @pytest.mark.parametrize("path", _examples(), ids=lambda p: p.stem)
 def test_example_follows_the_gallery_contract(path):
-    """The gallery runs ``python examples/NAME.py --quick --out DIR`` and shows the
-    docstring, whose first paragraph is the page title."""
+    """CI runs ``python examples/NAME.py --quick --out DIR``; sphinx-gallery shows the
+    docstring, which opens with an underlined title."""
     source = path.read_text(encoding="utf-8")
     doc = ast.get_docstring(ast.parse(source)) or ""
-    assert doc.strip().split("\n\n")[0].strip(), f"{path.name} needs a module docstring"
+    lines = doc.splitlines()
+    assert len(lines) > 2 and lines[0].strip(), f"{path.name} needs a module docstring"
+    assert set(lines[1]) == {"="} and len(lines[1]) >= len(lines[0]), f"{path.name}: no title"
     for flag in ("--quick", "--out"):
         assert f'"{flag}"' in source or f"'{flag}'" in source, f"{path.name} lacks {flag}"
 

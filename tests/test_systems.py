@@ -1,5 +1,5 @@
 """The systems registry: every bundled system and variant, robots of example-robot-data,
-and any URDF path, with the facts of PAPER_PROTOCOL.md §2."""
+and any URDF path, with the facts of docs/protocol.rst (the systems)."""
 
 from __future__ import annotations
 

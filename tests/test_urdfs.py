@@ -1,4 +1,4 @@
-"""The bundled URDFs reproduce the closed forms of PAPER_PROTOCOL.md section 2.
+"""The bundled URDFs reproduce the closed forms of the Paper protocol page of the docs (docs/protocol.rst).
 
 Checked with Pinocchio directly (no hybridsmm code), so a bug in the bridge cannot hide a
 bug in a model file: mass matrix M(q) and potential V(q) at random angles, joint friction

@@ -4,7 +4,7 @@
      M22 = 1.33, V = -14.715 cos q1 - 9.81 cos(q1 + q2).
      Variant 'paper': frictionless joints (no <dynamics>), as in the SMM paper.
      Gravity is -z, 9.81 m/s^2 (simulator default). Parameters follow
-     PAPER_PROTOCOL.md section 2. -->
+     docs/protocol.rst (the systems). -->
 <robot name="acrobot">
 
   <!-- fixed root, massless -->

@@ -4,7 +4,7 @@
      Closed form: M = [[11, 5 cos th], [5 cos th, 3.5]], V = 49.05 cos th.
      Variant 'paper': frictionless joints (no <dynamics>), as in the SMM paper.
      Gravity is -z, 9.81 m/s^2 (simulator default). Parameters follow
-     PAPER_PROTOCOL.md section 2. -->
+     docs/protocol.rst (the systems). -->
 <robot name="cartpole">
 
   <!-- fixed root, massless -->

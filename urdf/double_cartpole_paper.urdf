@@ -4,7 +4,7 @@
      [., 17 + 10c2, 3.5 + 5c2], [., ., 3.5]], V = 9.81 (15 c1 + 5 c12).
      Variant 'paper': frictionless joints (no <dynamics>), as in the SMM paper.
      Gravity is -z, 9.81 m/s^2 (simulator default). Parameters follow
-     PAPER_PROTOCOL.md section 2. -->
+     docs/protocol.rst (the systems). -->
 <robot name="double_cartpole">
 
   <!-- fixed root, massless -->

@@ -8,7 +8,7 @@
      every joint: revolute b=0.1 N m s/rad, c=0.05 N m; prismatic b=0.5 N s/m, c=0.2 N.
      Pinocchio's aba/rnea ignore these; hybridsmm applies them as b*qd + c*tanh(qd/0.01).
      Gravity is -z, 9.81 m/s^2 (simulator default). Parameters follow
-     PAPER_PROTOCOL.md section 2. -->
+     docs/protocol.rst (the systems). -->
 <robot name="furuta">
 
   <!-- fixed root, massless -->

@@ -6,7 +6,7 @@
      V = -9.81 cos a.
      Variant 'paper': frictionless joints (no <dynamics>), as in the SMM paper.
      Gravity is -z, 9.81 m/s^2 (simulator default). Parameters follow
-     PAPER_PROTOCOL.md section 2. -->
+     docs/protocol.rst (the systems). -->
 <robot name="furuta">
 
   <!-- fixed root, massless -->

@@ -210,6 +210,7 @@ class CholeskyMassMatrixNet(MassMatrix):
         return {"diag_shift": float(self._diag_shift), "eps": float(self.eps), "psd": self.psd}
 
     def set_extra_state(self, state: dict) -> None:
+        """Restore the constants saved by :meth:`get_extra_state`."""
         self._diag_shift = float(state["diag_shift"])
         self.eps = float(state["eps"])
         self.psd = bool(state["psd"])

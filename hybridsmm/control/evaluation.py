@@ -116,7 +116,7 @@ def evaluate_policy(
         u_limit: rollout clipping [N or N·m]; ``"system"`` (default): ``system.u_limit``
             (the protocol's 200 for the bundled systems); ``None`` for none.
         plant: a different continuous model to simulate (default ``system.true_model``).
-        goal_tol: radius for :attr:`RolloutResult.time_to_goal`.
+        goal_tol: radius for ``time_to_goal`` of the :class:`RolloutResult`.
         x_goal: goal (default ``system.x_goal``).
         name: label of the policy in the result.
     """

@@ -4,7 +4,7 @@ accepts, with explicit input saturation and its report.
 Every controller in :mod:`hybridsmm.control` is a :class:`Policy`: calling it with a state
 ``x (..., 2 nq)`` and a step index ``k`` returns ``u (..., nu)``. Saturation is never
 hidden: a policy clips to its own ``u_limit`` (``None`` = no clipping) and counts in
-:attr:`Policy.saturation` how often and by how much it had to; a rollout's own ``u_limit``
+its ``saturation`` report how often and by how much it had to; a rollout's own ``u_limit``
 clips again on top (the evaluation on the true system reports both).
 
 Continuous-time controllers (:class:`Controller`) implement ``control(x, t)`` and map the
@@ -127,7 +127,7 @@ class Policy(ABC):
         return self.saturate(u.detach())
 
     def saturate(self, u: torch.Tensor) -> torch.Tensor:
-        """Clip ``u`` to the limit and update :attr:`saturation`."""
+        """Clip ``u`` to the limit and update ``saturation``."""
         rep = self.saturation
         rep.calls += 1
         rep.max_requested = max(rep.max_requested, float(u.abs().max()) if u.numel() else 0.0)
@@ -198,7 +198,7 @@ class SwitchingPolicy(Policy):
     .. math::  d(x) = \lVert W (x \ominus x_g) \rVert_2,\quad
         \text{enter if } d < r_\mathrm{in},\quad \text{leave if } d > r_\mathrm{out}
 
-    The switch is per sample of a batch. :attr:`switches` lists ``(k, "enter"|"leave")``
+    The switch is per sample of a batch. ``switches`` lists ``(k, "enter"|"leave")``
     for the first sample.
 
     Args:

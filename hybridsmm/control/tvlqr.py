@@ -14,7 +14,7 @@ minimises :math:`\sum_{k<N} (\delta x_k^\top Q\,\delta x_k + \delta u_k^\top R\,
 + \delta x_N^\top Q_F\,\delta x_N` for the linearised error dynamics. The policy is
 :math:`u = \bar u_k + K_k (x \ominus \bar x_k)`; after the horizon (or, optionally, once
 :math:`\lVert x \ominus x_g\rVert` drops below a radius) an infinite-horizon LQR at the goal
-takes over (``PAPER_PROTOCOL.md`` §5).
+takes over (see the Paper protocol page of the docs).
 """
 
 from __future__ import annotations

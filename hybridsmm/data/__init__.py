@@ -1,7 +1,7 @@
 r"""Transition and trajectory datasets: the paper's sampler, splits, save/load.
 
 A *transition* is :math:`(x, u, x')` with :math:`x' = f^d(x, u)` one step of the true
-discrete dynamics (RK4 at ``dt``). The paper's sampler (PAPER_PROTOCOL.md §3):
+discrete dynamics (RK4 at ``dt``). The paper's sampler (see the Paper protocol page of the docs):
 
 .. math::
 

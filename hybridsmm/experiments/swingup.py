@@ -1,7 +1,7 @@
 r"""Swing-up experiment (paper Table 1): plan on a model, track with TVLQR on the true system.
 
-Pipeline (``PAPER_PROTOCOL.md`` §5), for a design model that is learned (SMM-C, BBNN, ...)
-or the true Pinocchio model:
+Pipeline (see the Paper protocol page of the docs), for a design model that is learned
+(SMM-C, BBNN, ...) or the true Pinocchio model:
 
 1. trajectory optimisation of the swing-up on the design model with our sparse SQP
    (:func:`~hybridsmm.trajopt.solve_trajectory`, RK4 shooting by default so the nominal is

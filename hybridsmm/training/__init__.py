@@ -1,8 +1,8 @@
 r"""Training a dynamics model on transitions (or short rollouts) of a true system.
 
-The loss is the paper's one-step prediction error through the model's integrator
-(PAPER_PROTOCOL.md §4), summed over the :math:`2 n_q` state dimensions with angular
-differences wrapped, averaged over the batch:
+The loss is the paper's one-step prediction error through the model's integrator (see the
+Paper protocol page of the docs), summed over the :math:`2 n_q` state dimensions with
+angular differences wrapped, averaged over the batch:
 
 .. math::
 

@@ -26,7 +26,7 @@ class TrainingConfigError(HybridSMMError, ValueError):
 
 @dataclass
 class TrainingConfig:
-    """Training hyper-parameters (defaults: the paper's, PAPER_PROTOCOL.md §4).
+    """Training hyper-parameters (defaults: the paper's, see the Paper protocol page of the docs).
 
     Attributes:
         epochs: maximum number of epochs.

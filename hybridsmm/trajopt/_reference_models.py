@@ -15,7 +15,7 @@ __all__ = ["CartpoleClosedForm", "LinearModel"]
 
 
 class CartpoleClosedForm(nn.Module):
-    r"""The paper's cartpole in closed form (PAPER_PROTOCOL.md §2), θ = 0 upright.
+    r"""The paper's cartpole in closed form, θ = 0 upright (the Paper protocol page of the docs).
 
     .. math::
 

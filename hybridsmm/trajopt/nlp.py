@@ -164,7 +164,7 @@ class HessianApproximation(enum.Enum):
 class ElasticMode(enum.Enum):
     r"""When to solve the elastic QP, whose linearised equalities carry free slacks
     :math:`J d + c = s` penalised by :math:`\tfrac{\rho}{2}\|s\|^2` (always feasible; see
-    :mod:`hybridsmm.trajopt._qp` for why not an ℓ1 slack penalty).
+    ``hybridsmm.trajopt._qp`` for why not an ℓ1 slack penalty).
 
     * ``AUTO``: every iteration tries the plain QP first and solves the elastic one when the
       plain one fails (infeasible linearisation); the elastic QP is stiffened (ν times

@@ -9,7 +9,7 @@ Each iteration at :math:`(z, y, w)`:
    exact one is shifted by :math:`\delta I` per element until it is positive definite on
    the constraints' null space (IPOPT-style inertia correction, tested by Finsler's lemma),
    or projected onto the PSD cone;
-3. the QP of :mod:`hybridsmm.trajopt._qp` (plain; elastic when the plain one is
+3. the QP of ``hybridsmm.trajopt._qp`` (plain; elastic when the plain one is
    infeasible), warm-started;
 4. penalty ν of the ℓ1 merit by the Byrd–Nocedal predicted-reduction rule (on plain-QP
    steps ν may also fall, by at most ``penalty_decrease`` per iteration, towards that value);

@@ -17,7 +17,7 @@ block-banded with a fixed pattern (structural zeros included).
   :math:`c_k = x_{k+1} - \Phi_{RK4}(x_k, u_k)`, ``N - 1`` inputs.
 
 Derivatives come from batched reverse-mode autograd over all knots at once (see
-:mod:`hybridsmm.trajopt._derivatives`): ``nx`` backward passes per Jacobian (one vmapped
+``hybridsmm.trajopt._derivatives``): ``nx`` backward passes per Jacobian (one vmapped
 pass where the model supports it), ``nx + nu`` more for the exact element Hessians.
 """
 
@@ -178,7 +178,7 @@ class TrajectoryTranscription(StructuredNLP):
         :class:`torch.autograd.Function` whose backward is not itself differentiable (e.g.
         Pinocchio's) either raises or silently drops terms. If the check fails, the point
         Hessians are computed from then on by central differences of autograd Jacobians
-        (:func:`~hybridsmm.trajopt._derivatives.weighted_hessian_fd`; 2(nx+nu) Jacobians).
+        (``weighted_hessian_fd`` of ``hybridsmm.trajopt._derivatives``; 2(nx+nu) Jacobians).
 
         Raises:
             SolverError: if even the finite-difference Hessians fail the check.
