@@ -30,22 +30,19 @@ import math
 import time
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import torch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-import hybridsmm as hs  # noqa: E402
-from hybridsmm.control import (  # noqa: E402
+import hybridsmm as hs
+from hybridsmm import plotting
+from hybridsmm.control import (
     EnergySwingUp,
     evaluate_policy,
     swing_up_policy,
 )
-from hybridsmm.data import sample_transitions, train_val_split  # noqa: E402
-from hybridsmm.protocol import SWING_UP_PRESETS  # noqa: E402
-from hybridsmm.training import Trainer, TrainingConfig  # noqa: E402
+from hybridsmm.data import sample_transitions, train_val_split
+from hybridsmm.protocol import SWING_UP_PRESETS
+from hybridsmm.training import Trainer, TrainingConfig
 
 DT = 0.05
 
@@ -140,34 +137,35 @@ def main(argv=None):
             f"saturated {pol.saturation.fraction:.1%}"
         )
 
-    fig, ax = plt.subplots(4, 1, figsize=(8, 10), sharex=True)
+    fig, ax = plotting.figure(4, 1, size=(8, 9), sharex=True)
     p = system.actuated_indices[0]
     pas = 1 - p
+    names, angles = system.robot.joint_names, system.angle_mask
     for label, res in curves.items():
         if res.diverged:
             continue
         xs, t = torch.tensor(res.states), np.array(res.times)
         d = hs.state_difference(xs, system.x_goal, system.angle_mask).numpy()
-        ax[0].plot(t, d[:, pas], label=label)
-        ax[1].plot(t, d[:, p], label=label)
+        (line,) = ax[0].plot(*plotting.break_wraps(t, d[:, pas]), label=label)
+        ax[1].plot(*plotting.break_wraps(t, d[:, p]) if angles[p] else (t, d[:, p]), label=label)
         ax[2].plot(t, truth.energy_error(xs).numpy(), label=label)
-        ax[3].plot(t[:-1], np.array(res.inputs)[:, 0], label=label)
+        ax[3].step(t[:-1], np.array(res.inputs)[:, 0], where="post", label=label)
         c = results[label]["time_of_catch_s"]
         if c is not None:
             for a in ax:
-                a.axvline(c, ls=":", color=ax[0].lines[-1].get_color())
-    names = system.robot.joint_names
-    ax[0].set_ylabel(f"{names[pas]} − goal [rad]")
-    ax[1].set_ylabel(f"{names[p]} − goal")
-    ax[2].set_ylabel("true E − E_g (normalised)")
-    ax[3].set_ylabel("u")
+                a.axvline(c, ls=":", color=line.get_color())
+    for label, r in results.items():
+        if label not in curves or curves[label].diverged:
+            ax[0].plot([], [], " ", label=f"{label}: {r.get('failed', 'diverged')}"[:80])
+    unit = ["m", "rad"]
+    ax[0].set_ylabel(f"{names[pas]} − goal [{unit[angles[pas]]}] (wrapped)")
+    ax[1].set_ylabel(f"{names[p]} − goal [{unit[angles[p]]}]")
+    ax[2].set_ylabel("E − E_g, true model [J]")
+    ax[3].set_ylabel(plotting.input_labels(names, angles, [p])[0])
     ax[3].set_xlabel("t [s] (dotted: switch to LQR)")
     ax[0].legend()
     fig.suptitle(f"Energy swing-up of the true {system.name}")
-    fig.tight_layout()
-    png = out / f"energy_swingup_{system.name}.png"
-    fig.savefig(png, dpi=120)
-    plt.close(fig)
+    png = plotting.save(fig, out / f"energy_swingup_{system.name}.png")
     summary = {
         "system": system.name,
         "dt": DT,

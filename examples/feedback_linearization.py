@@ -23,8 +23,26 @@ damping of 0.05 diverges; checked).
 Outputs: ``feedback_linearization.png`` (tracking and error) and
 ``feedback_linearization.json`` (RMS errors, training losses, settings) in ``--out``.
 
-Run: ``python examples/feedback_linearization.py [--quick] [--out DIR]``.
+Run: ``python examples/feedback_linearization.py [--quick] [--out DIR]`` (about 5 minutes
+on one thread at full size; ``--quick`` is the CI smoke test and its numbers mean nothing).
+
+Results
+-------
+
+A full-size run (4096 transitions, 300 epochs, 6 s of tracking), regenerated with
+``python examples/feedback_linearization.py --out docs/results/examples/feedback_linearization``:
+RMS tracking errors true 0.018 rad < hybrid 0.069 rad < prior 0.360 rad < BBNN 0.444 rad,
+no saturation. Learning the friction the URDF lacks cuts the prior's error five-fold; the
+black-box network, with the same data, tracks worse than the frictionless prior.
+
+.. image:: /results/examples/feedback_linearization/feedback_linearization.png
+   :alt: tracked joint angles and tracking errors of the four controllers
+
+.. literalinclude:: /results/examples/feedback_linearization/output.txt
+   :language: text
 """
+
+# sphinx_gallery_thumbnail_path = "results/examples/feedback_linearization/feedback_linearization.png"
 
 from __future__ import annotations
 
@@ -34,26 +52,23 @@ import math
 import time
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+import torch
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-import hybridsmm as hs  # noqa: E402
-from hybridsmm.components import (  # noqa: E402
+import hybridsmm as hs
+from hybridsmm import plotting
+from hybridsmm.components import (
     JointFriction,
     PinocchioMassMatrix,
     PinocchioPotential,
 )
-from hybridsmm.control import (  # noqa: E402
+from hybridsmm.control import (
     ComputedTorqueController,
     LocalAffineComputedTorque,
     SinusoidalReference,
 )
-from hybridsmm.data import TransitionDataset, train_val_split  # noqa: E402
-from hybridsmm.training import Trainer, TrainingConfig  # noqa: E402
+from hybridsmm.data import TransitionDataset, train_val_split
+from hybridsmm.training import Trainer, TrainingConfig
 
 DT = 0.01
 KP, KD = 100.0, 20.0
@@ -160,26 +175,25 @@ def main(argv=None):
         sat = ctl.saturation.fraction
         print(f"{name:>6}: RMS tracking error {runs[name][4]:.3e} rad (saturated {sat:.1%})")
 
-    fig, ax = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+    fig, ax = plotting.figure(3, 1, size=(8, 9), sharex=True)
+    labels = plotting.state_labels(system.robot.joint_names, system.angle_mask)
     ts = runs["true"][0]
     qd = np.stack([reference(float(t))[0].numpy() for t in ts])
     for j in range(2):
         ax[j].plot(ts, qd[:, j], "k--", lw=2, label="reference")
         for name, (_, xs, *_rest) in runs.items():
             ax[j].plot(ts, xs[:, j], label=name)
-        ax[j].set_ylabel(f"q{j + 1} [rad]")
-    ax[0].legend(ncol=5, fontsize=8)
+        ax[j].set_ylabel(labels[j])
+    ax[0].legend(ncol=5)
     for name, (_, _, _, err, rms) in runs.items():
-        ax[2].semilogy(ts, np.linalg.norm(err, axis=1) + 1e-12, label=f"{name} (RMS {rms:.1e})")
+        rms_text = plotting.fmt(rms)
+        ax[2].semilogy(ts, np.linalg.norm(err, axis=1) + 1e-12, label=f"{name} (RMS {rms_text})")
     ax[2].set_ylabel("‖q_d − q‖ [rad]")
     ax[2].set_ylim(bottom=1e-4)
     ax[2].set_xlabel("t [s]")
-    ax[2].legend(fontsize=8)
+    ax[2].legend()
     fig.suptitle("Computed torque on the true double pendulum with friction")
-    fig.tight_layout()
-    png = out / "feedback_linearization.png"
-    fig.savefig(png, dpi=120)
-    plt.close(fig)
+    png = plotting.save(fig, out / "feedback_linearization.png")
 
     summary = {
         "system": "double_pendulum (example-robot-data) + JointFriction(0.01, 0.02, s=0.2)",

@@ -23,9 +23,27 @@ takes one line each::
     fixed = hs.from_urdf(wrong_urdf_system, mass="physical", potential="physical",
                          physical="scale", dissipation="learned", periodic=True)
 
-Run ``python examples/furuta_prior.py`` (a few minutes on 2 cores) or ``--quick`` (CI).
-It prints a table, and writes a JSON and a PNG whose paths it prints.
+Run ``python examples/furuta_prior.py`` (about 12 minutes on one thread of a busy 2-core
+machine) or ``--quick`` (the CI smoke test, < 1 min, whose numbers mean nothing). It prints a
+table, and writes a JSON and a PNG whose paths it prints.
+
+Results
+-------
+
+A full-size run (1500 optimiser steps per model, 8192 test transitions), regenerated with
+``python examples/furuta_prior.py --out docs/results/examples/furuta_prior``: at both sizes
+(c) < (b) < (a), by about 10⁴ between (c) and (b) at N = 256; (d) lands between (c) and (b)
+and learns link masses of 1.026 and 1.006 kg from 256 transitions, 1.005 and 0.999 kg from
+1024 (true 1.000 kg; its URDF says 1.3 kg).
+
+.. image:: /results/examples/furuta_prior/furuta_prior.png
+   :alt: test MSE against the number of training transitions for the four models
+
+.. literalinclude:: /results/examples/furuta_prior/output.txt
+   :language: text
 """
+
+# sphinx_gallery_thumbnail_path = "results/examples/furuta_prior/furuta_prior.png"
 
 from __future__ import annotations
 
@@ -149,12 +167,11 @@ def main() -> None:
 
 
 def plot(rows: list[dict], sizes, path: Path) -> Path:
-    import matplotlib
+    import matplotlib.ticker
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hybridsmm import plotting
 
-    fig, ax = plt.subplots(figsize=(8.4, 3.6))
+    fig, ax = plotting.figure(size=(8.4, 3.6))
     for key, name in MODELS.items():
         errs = [r["test_mse"] for r in rows if r["model"] == key]
         ax.plot(sizes, errs, "o-", label=f"({key}) {name}")
@@ -162,17 +179,14 @@ def plot(rows: list[dict], sizes, path: Path) -> Path:
         xscale="log",
         yscale="log",
         xlabel="training transitions",
-        ylabel="test MSE",
+        ylabel="test MSE (one step, summed over x)",
         title="Furuta pendulum with friction",
     )
     ax.set_xticks(sizes, [str(s) for s in sizes])
     ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    ax.grid(True, which="both")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    return plotting.save(fig, path)
 
 
 if __name__ == "__main__":

@@ -330,3 +330,109 @@ def test_restore_phrases_keeps_types(api_links):
     typed = ["the count.", "", ":type: int | None"]
     api_links._restore_phrases(None, "property", "n", None, None, typed)
     assert typed == ["the count.", "", ":type: int | None"]
+
+
+# ---------------------------------------------------------------------------- file mentions
+#: repository folders: a mention ``folder/...`` must name an existing path
+_TOP = (".ci/", "benchmarks/", "docs/", "examples/", "hybridsmm/", "tests/", "urdf/")
+_MENTION = re.compile(
+    r"(?<![\w./<-])((?:\.ci|examples|docs|benchmarks|urdf|tests|hybridsmm)/[\w./-]*[\w/]"
+    r"|[\w-]+(?:\.[\w-]+)*\.(?:md|toml|urdf|py|json|png))(?![\w<>*{])"
+)
+#: files the documented commands write (outputs, a user's own files), not repository files
+_WRITTEN = {
+    "docs/_build/html",
+    "summary.md",
+    "table1.md",
+    "summary.json",
+    "fig2.png",
+    "mine.toml",
+    "furuta_wrong.urdf",
+    "out.json",
+    "swingup.json",
+    "swingup.png",
+    "cartpole_true.png",
+}
+_NOT_REPOSITORY = {".git", ".venv", "_build", "generated", "__pycache__", ".pytest_cache"}
+
+
+def _documentation_texts():
+    """``(file, text)``: the docs pages, the README and every docstring of the package,
+    the examples and the benchmarks."""
+    pages = [*DOCS.glob("*.rst"), *DOCS.glob("api/*.rst"), ROOT / "README.md"]
+    for path in sorted(pages):
+        if path.name != "sg_execution_times.rst":  # written by sphinx-gallery
+            yield path, path.read_text(encoding="utf-8")
+    sources = [
+        *ROOT.glob("hybridsmm/**/*.py"),
+        *EXAMPLES.glob("*.py"),
+        *ROOT.glob("benchmarks/*.py"),
+    ]
+    for path in sorted(sources):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+                doc = ast.get_docstring(node)
+                if doc:
+                    yield path, doc
+
+
+def _mentions(text: str) -> list[str]:
+    """Repository paths and file names that ``text`` mentions (placeholders such as
+    ``examples/NAME.py`` and Sphinx labels left out)."""
+    found = [m.group(1) for m in _MENTION.finditer(text)]
+    return [
+        s for s in found if not re.search(r"\b[A-Z]{2,}\b", s) and not s.startswith("sphx_glr_")
+    ]
+
+
+def test_mentions_scanner_finds_paths_and_names():
+    text = "see ``PAPER_NOTES.md`` and docs/protocol.rst, urdf/none.urdf; examples/NAME.py"
+    assert _mentions(text) == ["PAPER_NOTES.md", "docs/protocol.rst", "urdf/none.urdf"]
+
+
+def test_documentation_mentions_only_existing_files():
+    """Every repository path (``docs/...``, ``urdf/...``, ...) and every file name
+    (``*.md``, ``*.py``, ``*.toml``, ``*.urdf``, ``*.json``, ``*.png``) that a docs page, the
+    README or a docstring mentions exists in the repository (or is an output the
+    documented command writes)."""
+    names = {p.name for p in ROOT.rglob("*") if not _NOT_REPOSITORY & set(p.parts)}
+    missing = []
+    for path, text in _documentation_texts():
+        for s in _mentions(text):
+            if s in _WRITTEN or (s.startswith(_TOP) and (ROOT / s).exists()):
+                continue
+            if not s.startswith(_TOP) and s in names:
+                continue
+            missing.append(f"{path.relative_to(ROOT)}: {s}")
+    assert not missing, "mentions of files that do not exist:\n" + "\n".join(missing)
+
+
+# ---------------------------------------------------------------------------- committed results
+RESULTS = DOCS / "results" / "examples"
+
+
+def test_furuta_prior_results_show_what_the_page_claims():
+    """The committed full-size run of ``examples/furuta_prior.py`` orders the models as its
+    gallery page says ((c) < (b) < (a) at every size) and recovers the link masses."""
+    import json
+
+    saved = json.loads((RESULTS / "furuta_prior" / "results.json").read_text())
+    assert saved["steps"] == 1500 and saved["n_test"] == 8192  # the full size, not --quick
+    by = {(r["n"], r["model"]): r for r in saved["rows"]}
+    for n in (256, 1024):
+        mse = {k: by[n, k]["test_mse"] for k in "abcd"}
+        assert mse["c"] < mse["b"] < mse["a"], (n, mse)
+        assert mse["d"] < mse["b"], (n, mse)
+        assert all(abs(m - 1.0) < 0.05 for m in by[n, "d"]["masses"]), by[n, "d"]["masses"]
+
+
+def test_feedback_linearization_results_show_what_the_page_claims():
+    """The committed full-size run: true < hybrid < prior < BBNN in RMS tracking error."""
+    import json
+
+    saved = json.loads(
+        (RESULTS / "feedback_linearization" / "feedback_linearization.json").read_text()
+    )
+    assert saved["samples"] == 4096 and saved["epochs"] == 300  # full size, not --quick
+    rms = saved["rms_tracking_error_rad"]
+    assert rms["true"] < rms["hybrid"] < rms["prior"] < rms["bbnn"], rms

@@ -262,35 +262,46 @@ def _realised(sys_, net, xs, us, dt, best, switch_radius) -> dict:
 
 
 def plot_swingup(result: dict, path: str | os.PathLike) -> Path:
-    """Nominal (planned on the design model) vs realised (true system) trajectories."""
-    import matplotlib
+    """Nominal (planned on the design model) vs realised (true system) trajectories: one
+    panel per coordinate and velocity (joint names, units) and one per input."""
+    from .. import plotting
+    from ..systems import load
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    cfg = result["config"]
+    system = load(cfg["system"])
+    names, angles = system.robot.joint_names, system.angle_mask
     nom = np.asarray(result["nominal"]["x"])
     dt = result["nominal"]["dt"]
-    real = np.asarray(result.get("realised", {}).get("x", np.zeros((0, nom.shape[1]))))
-    nx = nom.shape[1]
-    fig, axes = plt.subplots(nx // 2, 2, figsize=(9, 2.2 * (nx // 2)), squeeze=False)
-    for i in range(nx):
-        ax = axes[i % (nx // 2)][i // (nx // 2)]
+    real = result.get("realised", {})
+    xs = np.asarray(real.get("x", np.zeros((0, nom.shape[1]))))
+    nq = nom.shape[1] // 2
+    rows = nq + 1
+    fig, axes = plotting.figure(rows, 2, size=(9, 2.0 * rows), squeeze=False, sharex=True)
+    labels = plotting.state_labels(names, angles)
+    for i in range(2 * nq):
+        ax = axes[i % nq][i // nq]
         ax.plot(np.arange(len(nom)) * dt, nom[:, i], "--", label="nominal (design model)")
-        if len(real):
-            ax.plot(np.arange(len(real)) * dt, real[:, i], label="realised (true system)")
-        ax.set_ylabel(("q" if i < nx // 2 else "v") + f"[{i % (nx // 2)}]")
-        ax.grid(alpha=0.3)
-    axes[-1][0].set_xlabel("t [s]")
-    axes[-1][1].set_xlabel("t [s]")
-    axes[0][0].legend(fontsize=8)
-    cfg = result["config"]
-    fig.suptitle(f"{cfg['system']} swing-up, model {cfg['model']}: J = {result['J']}")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+        if len(xs):
+            ax.plot(np.arange(len(xs)) * dt, xs[:, i], label="realised (true system)")
+        ax.set_ylabel(labels[i])
+    u_labels = plotting.input_labels(names, angles, system.actuated_indices)
+    u_nom = np.asarray(result["nominal"].get("u", []), dtype=float).reshape(-1, len(u_labels))
+    u_real = np.asarray(real.get("u", []), dtype=float).reshape(-1, len(u_labels))
+    ax_u = axes[nq][0]
+    for j, label in enumerate(u_labels):
+        ax_u.step(np.arange(len(u_nom)) * dt, u_nom[:, j], "--", where="post", label=label)
+        if len(u_real):
+            ax_u.step(np.arange(len(u_real)) * dt, u_real[:, j], where="post")
+    ax_u.set_ylabel("input [N·m or N]" if len(u_labels) > 1 else u_labels[0])
+    axes[nq][1].axis("off")
+    axes[nq][0].set_xlabel("t [s]")
+    axes[nq - 1][1].set_xlabel("t [s]")
+    axes[nq - 1][1].xaxis.set_tick_params(labelbottom=True)
+    axes[0][0].legend()
+    fig.suptitle(
+        f"{cfg['system']} swing-up, model {cfg['model']}: J = {plotting.fmt(result.get('J'))}"
+    )
+    return plotting.save(fig, path)
 
 
 def run_cell(
