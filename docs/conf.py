@@ -52,7 +52,7 @@ nitpick_ignore_regex = [
     (
         r"py:.*",
         r"(torch|numpy|scipy|pin|pinocchio|yourdfpy|collections|pathlib|os|enum|types"
-        r"|argparse|concurrent|typing|abc)(\..*)?",
+        r"|argparse|concurrent|typing|abc|matplotlib)(\..*)?",
     ),
 ]
 

@@ -19,7 +19,18 @@ the first time after which ‖x − x_g‖ < 0.1 for good, the final error ‖x_
 saturation. Figure: ``energy_swingup_<system>.png``.
 
 Run: ``python examples/energy_swingup.py [--system furuta|cartpole] [--quick] [--out DIR]
-[--load MODEL.pt]``.
+[--load MODEL.pt]``. ``--quick`` is the CI smoke test: its SMM-C trains for 2 epochs and
+cannot swing up, so its numbers mean nothing.
+
+Results
+-------
+
+No full-size result is committed yet: the default run (8192 transitions, 800 epochs) takes
+about an hour on one core. A shorter run (``--samples 4096 --epochs 100``, best validation
+loss 0.68) is not enough: the true-model controller switches to LQR at 1.35 s and ends
+3e-6 from the goal, while the learned SMM-C's energies leave the pendulum about 1.6 rad
+from upright and the arm spinning (final error 30). A controller that fails is listed in
+the figure's legend, not dropped.
 """
 
 from __future__ import annotations
@@ -132,8 +143,8 @@ def main(argv=None):
         }
         curves[label] = res
         print(
-            f"{label:>14}: caught at {caught} s, within 0.1 of the goal from "
-            f"{res.time_to_goal} s, final error {res.final_distance:.2e}, "
+            f"{label:>14}: caught at {plotting.fmt(caught)} s, within 0.1 of the goal from "
+            f"{plotting.fmt(res.time_to_goal)} s, final error {res.final_distance:.2e}, "
             f"saturated {pol.saturation.fraction:.1%}"
         )
 

@@ -23,7 +23,8 @@ takes one line each::
     fixed = hs.from_urdf(wrong_urdf_system, mass="physical", potential="physical",
                          physical="scale", dissipation="learned", periodic=True)
 
-Run ``python examples/furuta_prior.py`` (about 12 minutes on one thread of a busy 2-core
+Run ``python examples/furuta_prior.py --sizes 256`` for the first column alone (about 4
+minutes, the README's quick start), ``python examples/furuta_prior.py`` (about 12 minutes on one thread of a busy 2-core
 machine) or ``--quick`` (the CI smoke test, < 1 min, whose numbers mean nothing). It prints a
 table, and writes a JSON and a PNG whose paths it prints.
 
@@ -92,6 +93,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny budget for CI (< 1 min)")
     parser.add_argument("--steps", type=int, default=None, help="optimiser steps per model")
+    parser.add_argument(
+        "--sizes", type=int, nargs="+", default=None, help="training-set sizes (256 1024)"
+    )
     parser.add_argument("--out", type=Path, default=Path("results/furuta_prior"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -102,7 +106,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    sizes = (256,) if args.quick else (256, 1024)
+    sizes = tuple(args.sizes or ((256,) if args.quick else (256, 1024)))
     steps = args.steps or (150 if args.quick else 1500)
     n_test = 1024 if args.quick else 8192
 
