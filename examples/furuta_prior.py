@@ -1,4 +1,5 @@
-"""Prior knowledge from a URDF: learn a Furuta pendulum with friction from little data.
+"""Prior knowledge from a URDF: a Furuta pendulum with friction from little data
+================================================================================
 
 The true system is the Furuta pendulum with joint friction (variant ``friction``). The
 URDF describes its rigid body but not its friction. Four models learn from 256 and 1024
@@ -22,9 +23,28 @@ takes one line each::
     fixed = hs.from_urdf(wrong_urdf_system, mass="physical", potential="physical",
                          physical="scale", dissipation="learned", periodic=True)
 
-Run ``python examples/furuta_prior.py`` (a few minutes on 2 cores) or ``--quick`` (CI).
-It prints a table, and writes a JSON and a PNG whose paths it prints.
+Run ``python examples/furuta_prior.py --sizes 256`` for the first column alone (about 4
+minutes, the README's quick start), ``python examples/furuta_prior.py`` (about 12 minutes on one thread of a busy 2-core
+machine) or ``--quick`` (the CI smoke test, < 1 min, whose numbers mean nothing). It prints a
+table, and writes a JSON and a PNG whose paths it prints.
+
+Results
+-------
+
+A full-size run (1500 optimiser steps per model, 8192 test transitions), regenerated with
+``python examples/furuta_prior.py --out docs/results/examples/furuta_prior``: at both sizes
+(c) < (b) < (a), by about 10⁴ between (c) and (b) at N = 256; (d) lands between (c) and (b)
+and learns link masses of 1.026 and 1.006 kg from 256 transitions, 1.005 and 0.999 kg from
+1024 (true 1.000 kg; its URDF says 1.3 kg).
+
+.. image:: /results/examples/furuta_prior/furuta_prior.png
+   :alt: test MSE against the number of training transitions for the four models
+
+.. literalinclude:: /results/examples/furuta_prior/output.txt
+   :language: text
 """
+
+# sphinx_gallery_thumbnail_path = "results/examples/furuta_prior/furuta_prior.png"
 
 from __future__ import annotations
 
@@ -70,9 +90,12 @@ def build(key: str, system: hs.System, wrong: hs.System, periodic: bool) -> hs.D
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="tiny budget for CI (< 1 min)")
     parser.add_argument("--steps", type=int, default=None, help="optimiser steps per model")
+    parser.add_argument(
+        "--sizes", type=int, nargs="+", default=None, help="training-set sizes (256 1024)"
+    )
     parser.add_argument("--out", type=Path, default=Path("results/furuta_prior"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -83,7 +106,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    sizes = (256,) if args.quick else (256, 1024)
+    sizes = tuple(args.sizes or ((256,) if args.quick else (256, 1024)))
     steps = args.steps or (150 if args.quick else 1500)
     n_test = 1024 if args.quick else 8192
 
@@ -148,12 +171,11 @@ def main() -> None:
 
 
 def plot(rows: list[dict], sizes, path: Path) -> Path:
-    import matplotlib
+    import matplotlib.ticker
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hybridsmm import plotting
 
-    fig, ax = plt.subplots(figsize=(8.4, 3.6))
+    fig, ax = plotting.figure(size=(8.4, 3.6))
     for key, name in MODELS.items():
         errs = [r["test_mse"] for r in rows if r["model"] == key]
         ax.plot(sizes, errs, "o-", label=f"({key}) {name}")
@@ -161,17 +183,14 @@ def plot(rows: list[dict], sizes, path: Path) -> Path:
         xscale="log",
         yscale="log",
         xlabel="training transitions",
-        ylabel="test MSE",
+        ylabel="test MSE (one step, summed over x)",
         title="Furuta pendulum with friction",
     )
     ax.set_xticks(sizes, [str(s) for s in sizes])
     ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0))
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    ax.grid(True, which="both")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    return plotting.save(fig, path)
 
 
 if __name__ == "__main__":

@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
+from .. import plotting
 from ..exceptions import DataError
 from ..io import atomic_write
-from .artifacts import ResultStore, record_params, record_value, save_figure
+from .artifacts import ResultStore, record_params, record_value
 
 __all__ = [
     "load_records",
@@ -168,7 +169,7 @@ def plot_fig2(
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    return save_figure(fig, path, dpi=120)
+    return plotting.save(fig, path)
 
 
 def _fmt(stat) -> str:

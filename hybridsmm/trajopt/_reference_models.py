@@ -15,7 +15,7 @@ __all__ = ["CartpoleClosedForm", "LinearModel"]
 
 
 class CartpoleClosedForm(nn.Module):
-    r"""The paper's cartpole in closed form (PAPER_PROTOCOL.md §2), θ = 0 upright.
+    r"""The paper's cartpole in closed form, θ = 0 upright (the Paper protocol page of the docs).
 
     .. math::
 
@@ -46,7 +46,8 @@ class LinearModel(nn.Module):
     r"""A linear system :math:`\dot x = A x + B u` with ``x = [q, v]``.
 
     Args:
-        A: ``(2nq, 2nq)``; B: ``(2nq, nu)``.
+        A: ``(2nq, 2nq)``.
+        B: ``(2nq, nu)``.
     """
 
     def __init__(self, A, B) -> None:

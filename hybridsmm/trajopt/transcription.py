@@ -55,7 +55,8 @@ class TrajectoryTranscription(StructuredNLP):
         problem: the trajectory problem.
 
     Attributes:
-        x_index: ``(N, nx)`` positions of the states in ``z``; u_index: ``(N_u, nu)``.
+        x_index: ``(N, nx)`` positions of the states in ``z``.
+        u_index: ``(N_u, nu)``.
     """
 
     #: whether the last knot carries an input (``N_u = N``) or not (``N_u = N - 1``)
@@ -177,7 +178,7 @@ class TrajectoryTranscription(StructuredNLP):
         :class:`torch.autograd.Function` whose backward is not itself differentiable (e.g.
         Pinocchio's) either raises or silently drops terms. If the check fails, the point
         Hessians are computed from then on by central differences of autograd Jacobians
-        (:func:`~hybridsmm.trajopt._derivatives.weighted_hessian_fd`; 2(nx+nu) Jacobians).
+        (``weighted_hessian_fd`` of ``hybridsmm.trajopt._derivatives``; 2(nx+nu) Jacobians).
 
         Raises:
             SolverError: if even the finite-difference Hessians fail the check.
