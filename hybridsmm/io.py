@@ -23,7 +23,7 @@ from typing import IO, Any
 
 from .exceptions import ArtifactExistsError, HybridSMMError
 
-__all__ = ["atomic_write"]
+__all__ = ["remove_stale_temporaries", "atomic_write"]
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -97,3 +97,37 @@ def atomic_write(
             tmp.unlink()
         raise
     _fsync_dir(path.parent)
+
+
+def remove_stale_temporaries(folder: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files that :func:`atomic_write` left in ``folder`` when its
+    process was killed (``.<name>.<pid>.<tag>.tmp`` whose process no longer runs); a
+    temporary of a live process is kept, since that write may still complete.
+
+    Returns:
+        the removed paths.
+    """
+    removed = []
+    folder = Path(folder)
+    for tmp in folder.glob(".*.tmp") if folder.is_dir() else []:
+        parts = tmp.name.rsplit(".", 3)  # [".<name>", "<pid>", "<tag>", "tmp"]
+        if len(parts) != 4 or not parts[1].isdigit():
+            continue
+        if _process_alive(int(parts[1])):
+            continue
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+            removed.append(tmp)
+    return removed
+
+
+def _process_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # exists but is not ours (PermissionError) or the check is unsupported
+        return True
+    return True

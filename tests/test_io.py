@@ -52,3 +52,23 @@ def test_atomic_write_refuses_to_overwrite_unless_asked(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["a.bin"]
     with pytest.raises(ValueError, match="mode"), atomic_write(path, "a"):
         pass
+
+
+def test_stale_temporaries_of_dead_processes_are_removed(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from hybridsmm.io import remove_stale_temporaries
+
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True
+    )
+    pid = int(dead.stdout)
+    stale = tmp_path / f".cell.json.{pid}.abcd1234.tmp"
+    live = tmp_path / f".cell.json.{os.getpid()}.abcd1234.tmp"
+    other = tmp_path / ".notes.tmp"
+    for p in (stale, live, other):
+        p.write_text("x")
+    assert remove_stale_temporaries(tmp_path) == [stale]
+    assert live.exists() and other.exists() and not stale.exists()

@@ -31,7 +31,7 @@ import torch
 
 from ..builders import build_model
 from ..exceptions import CheckpointError, DataError, HybridSMMError
-from ..io import atomic_write
+from ..io import atomic_write, remove_stale_temporaries
 
 __all__ = [
     "MODEL_FORMAT",
@@ -302,6 +302,14 @@ class ResultStore:
             _log.warning("ignoring unreadable result %s; the cell will be re-run", p)
             return False
         return True
+
+    def clean(self) -> int:
+        """Remove temporary files that writers killed mid-write left behind
+        (:func:`hybridsmm.io.remove_stale_temporaries`); returns how many."""
+        n = 0
+        for folder in [p for p in self.root.iterdir() if p.is_dir()] if self.root.is_dir() else []:
+            n += len(remove_stale_temporaries(folder))
+        return n
 
     def put(self, cell: _HasId, record: Mapping) -> Path:
         """Write a cell's record atomically (replacing an older one)."""

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import plotting
 from ..exceptions import DataError
 from ..io import atomic_write
+from ..plotting import save as save_png
 from .artifacts import ResultStore, record_params, record_value
 
 __all__ = [
@@ -169,7 +169,7 @@ def plot_fig2(
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    return plotting.save(fig, path)
+    return save_png(fig, path)
 
 
 def _fmt(stat) -> str:

@@ -328,6 +328,8 @@ def run_study(
         raise UnknownNameError(f"unknown executor {executor!r}; valid: {list(EXECUTORS)}")
     results_dir = Path(results_dir)
     store = ResultStore(results_dir)
+    if store.clean():
+        _log.info("removed temporary files of an interrupted run in %s", results_dir)
     todo = [c for c in _order(study.cells) if not store.has(c)]
     skipped = len(study.cells) - len(todo)
     _log.info("study %s: %d cells, %d already done", study.name, len(study.cells), skipped)
