@@ -5,7 +5,7 @@ coordinates*: one generalised coordinate per 1-DoF joint (angle [rad] or displac
 [m]). Pinocchio stores a continuous joint as ``(cos θ, sin θ)`` (``nq = 2``, ``nv = 1``);
 the conversion happens here, and since Pinocchio's derivatives are taken in the tangent
 space (``nv``), the tangent derivative of a continuous joint equals ``d/dθ``, so analytic
-derivatives pass through unchanged (see ``PINOCCHIO_NOTES.md``).
+derivatives pass through unchanged (checked in ``tests/test_bridge.py``).
 
 Every quantity is exposed as a :class:`torch.autograd.Function` whose backward uses
 Pinocchio's analytic derivatives. Batches are flattened and looped over in Python,
