@@ -53,7 +53,7 @@ def atomic_write(
 
     Example::
 
-        with atomic_write(out_dir / "cell.json", "w") as fh:
+        with atomic_write(path, "w") as fh:
             json.dump(result, fh)
 
     Args:
