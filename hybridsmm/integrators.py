@@ -12,14 +12,15 @@ Runge–Kutta-4 formula of the library (:class:`RK4`, the closed-loop simulator 
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 import torch
 from torch import nn
 
-from .exceptions import NonFiniteError, ShapeError, UnknownNameError
-from .models import DynamicsModel, check_inputs
+from .exceptions import InvalidValueError, NonFiniteError, ShapeError, UnknownNameError
+from .models import DynamicsModel, check_inputs, model_dtype
 
 __all__ = [
     "Integrator",
@@ -78,10 +79,18 @@ class Integrator(nn.Module, ABC):
 
     def __init__(self, model: DynamicsModel, dt: float):
         super().__init__()
-        if not dt > 0:
-            raise ShapeError(f"time step dt must be positive, got {dt}")
+        try:
+            h = math.nan if isinstance(dt, bool | str) else float(dt)
+        except (TypeError, ValueError):
+            h = math.nan
+        if not 0 < h < math.inf:
+            raise InvalidValueError(f"time step dt must be a positive finite number, got {dt!r}")
+        if not isinstance(model, DynamicsModel):
+            raise InvalidValueError(
+                f"model must be a DynamicsModel, got {type(model).__name__}"
+            )
         self.model = model
-        self.dt = float(dt)
+        self.dt = h
         self.nq, self.nu = model.nq, model.nu
 
     def step(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -90,8 +99,11 @@ class Integrator(nn.Module, ABC):
         Raises:
             ShapeError: wrong type or trailing size of ``x`` or ``u``.
             NonFiniteError: NaN or Inf in ``x`` or ``u``.
+
+        Inputs follow the models' dtype policy (:func:`~hybridsmm.models.check_inputs`):
+        converted to the model's dtype, which the result has.
         """
-        check_inputs(self.nq, self.nu, x=x, u=u)
+        x, u = check_inputs(self.nq, self.nu, dtype=model_dtype(self.model), x=x, u=u)
         return self.step_unchecked(x, u)
 
     @abstractmethod
@@ -203,13 +215,23 @@ def rollout(
     """
     if (controls is None) == (policy is None):
         raise ShapeError("give exactly one of `controls` (open loop) or `policy` (feedback)")
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 0):
+        raise InvalidValueError(f"steps must be a non-negative integer, got {steps!r}")
     if controls is not None:
+        if not isinstance(controls, torch.Tensor) or controls.ndim < 2:
+            raise ShapeError(
+                f"controls must be a (T, ..., nu) tensor, got "
+                f"{getattr(controls, 'shape', type(controls).__name__)}"
+            )
+        (controls,) = check_inputs(
+            integrator.nq, integrator.nu, dtype=model_dtype(integrator.model), u=controls
+        )
         steps = controls.shape[0] if steps is None else steps
         if steps > controls.shape[0]:
             raise ShapeError(f"steps={steps} exceeds the {controls.shape[0]} controls given")
     elif steps is None:
         raise ShapeError("a policy rollout needs `steps`")
-    check_inputs(integrator.nq, integrator.nu, x0=x0)
+    (x0,) = check_inputs(integrator.nq, integrator.nu, dtype=model_dtype(integrator.model), x0=x0)
     xs, us = [x0], []
     x = x0
     for k in range(steps):

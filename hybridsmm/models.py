@@ -40,38 +40,86 @@ from .components import (
     ZeroDissipation,
     periodic_inputs,
 )
-from .exceptions import NonFiniteError, ShapeError, StructureError
+from .exceptions import InvalidValueError, NonFiniteError, ShapeError, StructureError
 
-__all__ = ["DynamicsModel", "StructuredMechanicalModel", "BlackBoxModel", "check_inputs"]
+__all__ = [
+    "DynamicsModel",
+    "StructuredMechanicalModel",
+    "BlackBoxModel",
+    "check_inputs",
+    "model_dtype",
+]
 
 _log = logging.getLogger(__name__)
 
 
-def check_inputs(nq: int, nu: int, **arrays: torch.Tensor) -> None:
-    """Validate shapes and finiteness of named arrays.
+def model_dtype(module: nn.Module) -> torch.dtype:
+    """The floating dtype a model computes in: that of its first floating parameter, else of
+    its first floating buffer, else float64 (a model with no tensors of its own, e.g. one
+    backed only by Pinocchio, which computes in float64)."""
+    for t in (*module.parameters(), *module.buffers()):
+        if t.is_floating_point():
+            return t.dtype
+    return torch.float64
+
+
+def check_inputs(
+    nq: int, nu: int, *, dtype: torch.dtype | None = None, **arrays: torch.Tensor
+) -> tuple[torch.Tensor, ...]:
+    """Validate shapes, dtypes and finiteness of named arrays (the dtype policy).
 
     Each keyword is checked against its expected trailing size: ``q``/``v`` → ``nq``,
-    ``x`` → ``2 nq``, ``u`` → ``nu``.
+    ``x`` → ``2 nq``, ``u`` → ``nu``; their batch shapes (all but the last dimension) must
+    broadcast together.
+
+    **Dtype policy.** Inputs must be real tensors (bool, integer or floating). With
+    ``dtype`` given (a model's :func:`model_dtype`), every input is converted to it, so an
+    integer tensor ``[[0, 1, 1, 0]]`` is read as ``[[0., 1., 1., 0.]]`` (never truncated)
+    and a float32 input to a float64 model is promoted; the model's outputs then have that
+    dtype. Conversion keeps the autograd graph.
+
+    Returns:
+        the arrays, in keyword order (converted when ``dtype`` is given).
 
     Raises:
-        ShapeError: wrong type or trailing dimension.
+        ShapeError: wrong type, trailing dimension, or batch shapes that do not broadcast.
+        InvalidValueError: a complex tensor.
         NonFiniteError: NaN or Inf.
     """
     sizes = {"q": nq, "v": nq, "x": 2 * nq, "u": nu}
+    out = []
     for name, t in arrays.items():
         want = sizes[name[0]]
         if not isinstance(t, torch.Tensor):
-            raise ShapeError(f"{name} must be a torch.Tensor, got {type(t).__name__}")
+            raise ShapeError(
+                f"{name} must be a torch.Tensor, got {type(t).__name__}; wrap it with "
+                "torch.as_tensor(..., dtype=torch.float64)"
+            )
+        if t.is_complex():
+            raise InvalidValueError(f"{name} has complex dtype {t.dtype}; pass a real tensor")
         if t.ndim == 0 or t.shape[-1] != want:
             raise ShapeError(
                 f"{name} has shape {tuple(t.shape)}; expected (..., {want}) "
                 f"(nq={nq}, nu={nu}, state x=[q, v] has 2*nq={2 * nq})"
             )
-        if not torch.isfinite(t).all():
+        if t.is_floating_point() and not torch.isfinite(t).all():
             raise NonFiniteError(
                 f"{name} contains NaN or Inf (at {int((~torch.isfinite(t)).sum())} entries); "
                 "check the data or a diverged rollout"
             )
+        if dtype is not None and t.dtype != dtype:
+            t = t.to(dtype)
+        out.append(t)
+    if len(out) > 1:
+        try:
+            torch.broadcast_shapes(*(t.shape[:-1] for t in out))
+        except RuntimeError:
+            shapes = ", ".join(f"{n} {tuple(t.shape)}" for n, t in zip(arrays, out, strict=True))
+            raise ShapeError(
+                f"batch shapes do not broadcast: {shapes}; the leading dimensions of the "
+                "inputs must be equal or 1"
+            ) from None
+    return tuple(out)
 
 
 class DynamicsModel(nn.Module, ABC):
@@ -101,13 +149,22 @@ class DynamicsModel(nn.Module, ABC):
         step.
         """
 
+    @property
+    def dtype(self) -> torch.dtype:
+        """The floating dtype the model computes in (:func:`model_dtype`); checked inputs are
+        converted to it, and outputs have it. Change it with ``model.to(dtype)``."""
+        return model_dtype(self)
+
     def acceleration(self, q: torch.Tensor, v: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         r""":math:`\ddot q(q, \dot q, u)`, ``(..., nq)`` [rad/s² or m/s²].
+
+        Inputs follow the dtype policy of :func:`check_inputs`: converted to
+        :attr:`dtype`, which the result has.
 
         Args:
             q: ``(..., nq)`` positions; v: ``(..., nq)`` velocities; u: ``(..., nu)`` inputs.
         """
-        check_inputs(self.nq, self.nu, q=q, v=v, u=u)
+        q, v, u = check_inputs(self.nq, self.nu, dtype=self.dtype, q=q, v=v, u=u)
         return self.acceleration_unchecked(q, v, u)
 
     def state_derivative(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -116,7 +173,7 @@ class DynamicsModel(nn.Module, ABC):
         Args:
             x: ``(..., 2 nq)`` state; u: ``(..., nu)`` input (broadcast against ``x``).
         """
-        check_inputs(self.nq, self.nu, x=x, u=u)
+        x, u = check_inputs(self.nq, self.nu, dtype=self.dtype, x=x, u=u)
         return self.state_derivative_unchecked(x, u)
 
     def state_derivative_unchecked(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:

@@ -85,7 +85,7 @@ def test_order_attributes_and_registry():
         assert (integ.nq, integ.nu) == (2, 1)
     with pytest.raises(UnknownNameError, match="rk4"):
         hs.make_integrator("rk45", model, 0.05)
-    with pytest.raises(ShapeError, match="positive"):
+    with pytest.raises(hs.exceptions.InvalidValueError, match="positive"):
         hs.RK4(model, 0.0)
 
 

@@ -15,7 +15,13 @@ import numpy as np
 import pinocchio as pin
 import torch
 
-from ..exceptions import NonFiniteError, ShapeError, UnknownNameError, URDFError
+from ..exceptions import (
+    InvalidValueError,
+    NonFiniteError,
+    ShapeError,
+    UnknownNameError,
+    URDFError,
+)
 from ._functions import ABA, CRBA, Coriolis, Gravity, Potential
 
 __all__ = ["PinocchioRobot"]
@@ -27,6 +33,19 @@ def _body_name(model: pin.Model, joint: int) -> str:
         if f.parentJoint == joint and f.type == pin.FrameType.BODY:
             return f.name
     return model.names[joint]
+
+
+def _broadcast(*ts: torch.Tensor) -> list[torch.Tensor]:
+    """Broadcast inputs to one shape in one floating dtype (the promoted one)."""
+    try:
+        ts = torch.broadcast_tensors(*ts)
+    except RuntimeError:
+        shapes = [tuple(t.shape) for t in ts]
+        raise ShapeError(f"input shapes {shapes} do not broadcast together") from None
+    dtype = ts[0].dtype
+    for t in ts[1:]:
+        dtype = torch.promote_types(dtype, t.dtype)
+    return [t.to(dtype) for t in ts]
 
 
 class PinocchioRobot:
@@ -316,16 +335,23 @@ class PinocchioRobot:
         return out
 
     # ------------------------------------------------------------------ torch API
-    def _check(self, name: str, t: torch.Tensor) -> None:
+    def _check(self, name: str, t: torch.Tensor) -> torch.Tensor:
+        """Validate ``t`` and apply the bridge's dtype rule: floating inputs keep their dtype
+        (the result has it), bool/integer inputs are read as float64 (never truncated)."""
         if not isinstance(t, torch.Tensor):
             raise ShapeError(f"{name} must be a torch.Tensor, got {type(t).__name__}")
+        if t.is_complex():
+            raise InvalidValueError(f"{name} has complex dtype {t.dtype}; pass a real tensor")
         if t.ndim == 0 or t.shape[-1] != self.nq:
             raise ShapeError(
                 f"{name} has shape {tuple(t.shape)}; expected (..., {self.nq}) for this "
                 f"robot (joints {list(self.joint_names)})"
             )
+        if not t.is_floating_point():
+            return t.to(torch.float64)
         if not torch.isfinite(t).all():
             raise NonFiniteError(f"{name} contains NaN or Inf; check the state fed to the model")
+        return t
 
     def aba(self, q: torch.Tensor, v: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
         """Forward dynamics :math:`\\ddot q = M(q)^{-1}(\\tau - C(q,\\dot q)\\dot q - g(q))`.
@@ -338,31 +364,29 @@ class PinocchioRobot:
         Returns:
             accelerations ``(..., nq)``; differentiable w.r.t. all three inputs.
         """
-        for n, t in (("q", q), ("v", v), ("tau", tau)):
-            self._check(n, t)
-        q, v, tau = torch.broadcast_tensors(q, v, tau)
+        q, v, tau = (self._check(n, t) for n, t in (("q", q), ("v", v), ("tau", tau)))
+        q, v, tau = _broadcast(q, v, tau)
         return ABA.apply(self, q, v, tau, self._parameters())
 
     def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
         """Joint-space inertia matrix :math:`M(q)` (CRBA), ``(..., nq, nq)`` [kg, kg·m²]."""
-        self._check("q", q)
+        q = self._check("q", q)
         return CRBA.apply(self, q, self._parameters())
 
     def coriolis(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """Coriolis and centrifugal force :math:`C(q,\\dot q)\\dot q`, ``(..., nq)``."""
-        self._check("q", q)
-        self._check("v", v)
-        q, v = torch.broadcast_tensors(q, v)
+        q, v = self._check("q", q), self._check("v", v)
+        q, v = _broadcast(q, v)
         return Coriolis.apply(self, q, v, self._parameters())
 
     def gravity(self, q: torch.Tensor) -> torch.Tensor:
         """Generalised gravity :math:`g(q) = \\nabla V(q)`, ``(..., nq)``."""
-        self._check("q", q)
+        q = self._check("q", q)
         return Gravity.apply(self, q, self._parameters())
 
     def potential(self, q: torch.Tensor) -> torch.Tensor:
         """Gravitational potential energy :math:`V(q)` [J], ``(...)``."""
-        self._check("q", q)
+        q = self._check("q", q)
         return Potential.apply(self, q, self._parameters())
 
     def selection_matrix(self, actuated: Sequence[str]) -> np.ndarray:

@@ -56,7 +56,7 @@ from ..pinocchio import PinocchioRobot
 from ..scaling import calibrate
 from ._stacked_optim import StackedAdamW, clip_grad_norm_rows_
 from .checkpoint import model_signature
-from .config import _DTYPES, _RUNTIME_FIELDS, TrainingConfig, TrainingResult
+from .config import _RUNTIME_FIELDS, TrainingConfig, TrainingResult, require_model_dtype
 from .trainer import Trainer, _progress, _windows
 
 __all__ = ["BatchedTrainer"]
@@ -165,7 +165,8 @@ class BatchedTrainer:
         )
         self.models, self.configs = models, configs
         self._check_group()
-        self._dtype = _DTYPES[configs[0].dtype]
+        for m in models:
+            self._dtype = require_model_dtype(m, configs[0].dtype)
 
     # ------------------------------------------------------------------ checks
     def _check_group(self) -> None:
@@ -284,7 +285,7 @@ class BatchedTrainer:
         t_call = time.perf_counter()
         mask = trains[0].angle_mask
         for m, ds in zip(self.models, trains, strict=True):
-            m.to(dtype)
+            require_model_dtype(m, cfg.dtype)
             if cfg.calibrate:  # each model from its own data, as Trainer would
                 calibrate(m, ds)
 

@@ -6,12 +6,14 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
-from ..exceptions import HybridSMMError
+from ..exceptions import InvalidValueError
 from ..integrators import INTEGRATORS
+from ..models import model_dtype
 
-__all__ = ["TrainingConfig", "TrainingResult", "TrainingConfigError"]
+__all__ = ["TrainingConfig", "TrainingResult", "TrainingConfigError", "require_model_dtype"]
 
 # config fields that do not change the numbers a run produces (may differ on resume)
 _RUNTIME_FIELDS = frozenset(
@@ -20,8 +22,29 @@ _RUNTIME_FIELDS = frozenset(
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 
-class TrainingConfigError(HybridSMMError, ValueError):
+class TrainingConfigError(InvalidValueError):
     """A :class:`TrainingConfig` field has an invalid value."""
+
+
+def require_model_dtype(model: torch.nn.Module, dtype: str) -> torch.dtype:
+    """The torch dtype of ``TrainingConfig.dtype``, checked against the model's dtype.
+
+    A trainer never converts a user's model in place: the model must already compute in
+    the configured dtype (``model.to(torch.float32)`` before training in float32).
+
+    Raises:
+        TrainingConfigError: the model's dtype differs, naming both and the remedy.
+    """
+    want = _DTYPES[dtype]
+    have = model_dtype(model)
+    if have != want:
+        name = str(have).removeprefix("torch.")
+        raise TrainingConfigError(
+            f"TrainingConfig.dtype={dtype!r} but the model computes in {name}; the trainer "
+            f"does not convert your model: call model.to(torch.{dtype}) first, or set "
+            f"TrainingConfig(dtype={name!r})"
+        )
+    return want
 
 
 @dataclass
@@ -42,7 +65,9 @@ class TrainingConfig:
             (``None``: never stop early).
         restore_best: load the best-validation state at the end.
         seed: seed of the shuffling generator.
-        dtype: ``"float64"`` (default) or ``"float32"``; model and data are cast to it.
+        dtype: ``"float64"`` (default) or ``"float32"``: the dtype training runs in. The
+            model must already have it (the trainer never converts a model in place; see
+            :func:`require_model_dtype`); the data are cast to it.
         integrator: ``"rk4"`` (paper), ``"euler"`` or ``"semi_implicit_euler"``.
         rollout_steps: ``H`` of the multi-step loss (trajectory data only; 1 = one-step).
         eval_batch_size: chunk size for validation passes (memory only).
@@ -81,24 +106,44 @@ class TrainingConfig:
         def bad(name, why):
             raise TrainingConfigError(f"TrainingConfig.{name}={getattr(self, name)!r}: {why}")
 
+        def is_int(v) -> bool:
+            return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
+
+        def is_real(v) -> bool:
+            return isinstance(v, int | float | np.integer | np.floating) and not isinstance(
+                v, bool | np.bool_
+            )
+
         for name in ("epochs", "batch_size", "rollout_steps", "eval_batch_size"):
-            if int(getattr(self, name)) < 1:
+            if not is_int(getattr(self, name)) or getattr(self, name) < 1:
                 bad(name, "must be a positive integer")
-        if not self.lr > 0:
-            bad("lr", "must be positive")
-        if self.weight_decay < 0:
-            bad("weight_decay", "must be non-negative")
-        if not self.lr_decay_factor > 0:
-            bad("lr_decay_factor", "must be positive")
-        if self.grad_clip is not None and not self.grad_clip > 0:
-            bad("grad_clip", "must be positive or None")
-        if self.patience is not None and self.patience < 1:
-            bad("patience", "must be >= 1 or None")
-        if self.checkpoint_every < 0:
-            bad("checkpoint_every", "must be >= 0")
-        if self.dtype not in _DTYPES:
+        for name in ("seed", "checkpoint_every"):
+            if not is_int(getattr(self, name)) or getattr(self, name) < 0:
+                bad(name, "must be a non-negative integer")
+        if self.lr_decay_epoch is not None and (
+            not is_int(self.lr_decay_epoch) or self.lr_decay_epoch < -1
+        ):
+            bad("lr_decay_epoch", "must be an integer >= -1 (-1: never) or None")
+        if self.patience is not None and (not is_int(self.patience) or self.patience < 1):
+            bad("patience", "must be an integer >= 1 or None")
+        if not is_real(self.lr) or not 0 < self.lr < math.inf:
+            bad("lr", "must be a positive finite number")
+        if not is_real(self.weight_decay) or not 0 <= self.weight_decay < math.inf:
+            bad("weight_decay", "must be a non-negative finite number")
+        if not is_real(self.lr_decay_factor) or not 0 < self.lr_decay_factor < math.inf:
+            bad("lr_decay_factor", "must be a positive finite number")
+        if self.grad_clip is not None and (
+            not is_real(self.grad_clip) or not 0 < self.grad_clip < math.inf
+        ):
+            bad("grad_clip", "must be a positive finite number or None")
+        for name in ("amsgrad", "restore_best", "overwrite_checkpoint", "calibrate"):
+            if not isinstance(getattr(self, name), bool):
+                bad(name, "must be True or False")
+        if self.progress is not None and not isinstance(self.progress, bool):
+            bad("progress", "must be True, False or None")
+        if not isinstance(self.dtype, str) or self.dtype not in _DTYPES:
             bad("dtype", f"valid: {sorted(_DTYPES)}")
-        if self.integrator not in INTEGRATORS:
+        if not isinstance(self.integrator, str) or self.integrator not in INTEGRATORS:
             bad("integrator", f"valid: {sorted(INTEGRATORS)}")
         if self.checkpoint_path is not None:
             self.checkpoint_path = str(self.checkpoint_path)

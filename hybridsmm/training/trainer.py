@@ -27,7 +27,7 @@ from .checkpoint import (
     signature_mismatch,
     write_checkpoint,
 )
-from .config import _DTYPES, _RUNTIME_FIELDS, TrainingConfig, TrainingResult
+from .config import _RUNTIME_FIELDS, TrainingConfig, TrainingResult, require_model_dtype
 
 __all__ = ["Trainer"]
 
@@ -63,7 +63,7 @@ class Trainer:
             raise TypeError(f"model must be a DynamicsModel, got {type(model).__name__}")
         self.model = model
         self.config = config if config is not None else TrainingConfig()
-        self._dtype = _DTYPES[self.config.dtype]
+        self._dtype = require_model_dtype(model, self.config.dtype)
 
     # ------------------------------------------------------------------ data checks
     def _check_data(self, train, val) -> None:
@@ -112,7 +112,7 @@ class Trainer:
     def evaluate(self, dataset) -> float:
         """Mean loss of the model on ``dataset`` (no gradients)."""
         self._check_data(dataset, None)
-        self.model.to(self._dtype)
+        require_model_dtype(self.model, self.config.dtype)
         step = make_integrator(self.config.integrator, self.model, dataset.dt)
         tensors = _windows(dataset, self.config.rollout_steps, self._dtype)
         return self._evaluate(step, tensors, dataset.angle_mask)
@@ -172,7 +172,7 @@ class Trainer:
                     "choose another checkpoint_path or set overwrite_checkpoint=True"
                 )
 
-        self.model.to(dtype)  # only after every check passed: a refused resume changes nothing
+        require_model_dtype(self.model, cfg.dtype)  # the model may have changed since __init__
         if cfg.calibrate:
             calibrate(self.model, train)
         if not params:
