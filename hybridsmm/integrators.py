@@ -86,9 +86,7 @@ class Integrator(nn.Module, ABC):
         if not 0 < h < math.inf:
             raise InvalidValueError(f"time step dt must be a positive finite number, got {dt!r}")
         if not isinstance(model, DynamicsModel):
-            raise InvalidValueError(
-                f"model must be a DynamicsModel, got {type(model).__name__}"
-            )
+            raise InvalidValueError(f"model must be a DynamicsModel, got {type(model).__name__}")
         self.model = model
         self.dt = h
         self.nq, self.nu = model.nq, model.nu

@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import importlib.metadata
 import logging
+import math
 import os
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -26,7 +27,7 @@ import torch
 
 from . import protocol
 from .components import JointFriction, PinocchioMassMatrix, PinocchioPotential, SelectionInputMatrix
-from .exceptions import UnknownNameError, URDFError
+from .exceptions import InvalidValueError, UnknownNameError, URDFError
 from .integrators import make_integrator
 from .models import StructuredMechanicalModel
 from .pinocchio import PinocchioRobot
@@ -90,6 +91,9 @@ _ERD = {
     "ur5": "ur_description/urdf/ur5_robot.urdf",
     "panda": "panda_description/urdf/panda.urdf",
 }
+# checks the registry waives, per robot: panda's second finger mimics the first; the
+# registry keeps both fingers as independent coordinates (nq = 9), as Pinocchio builds them
+_ERD_ALLOW = {"panda": ("mimic",)}
 
 
 @dataclass
@@ -181,15 +185,35 @@ class System:
         return make_integrator(integrator, self.true_model, dt)
 
 
-def _make(name, variant, path, actuated, x_start, x_goal, u_limit) -> System:
-    validate_urdf(path)
+def _make(
+    name, variant, path, actuated, x_start, x_goal, u_limit, validate=True, allow=()
+) -> System:
+    if validate:
+        validate_urdf(path, allow=allow)
+    else:
+        _log.warning("loading %s without validation (validate=False)", path)
     robot = PinocchioRobot.from_urdf(path)
+    if validate:
+        robot.check_mass_matrix()
     if actuated is None:
         actuated = read_actuated_joints(path)
         if actuated is None:
             actuated = list(robot.joint_names)
             _log.info("%s has no <transmission>: treating every joint as actuated", path)
+    if isinstance(actuated, str) or not all(isinstance(n, str) for n in actuated):
+        raise InvalidValueError(
+            f"actuated must be a list of joint names, got {actuated!r}; e.g. "
+            f"actuated={list(robot.joint_names)[:1]}"
+        )
     actuated = tuple(actuated)
+    if len(set(actuated)) != len(actuated):
+        raise InvalidValueError(f"actuated names a joint twice: {list(actuated)}")
+    try:
+        u_limit = float(u_limit)
+    except (TypeError, ValueError):
+        u_limit = math.nan
+    if not 0 < u_limit <= math.inf:
+        raise InvalidValueError(f"u_limit must be a positive number, got {u_limit!r}")
     for n in actuated:
         robot.joint_index(n)  # raises UnknownNameError listing the joints
     nx = 2 * robot.nq
@@ -209,7 +233,14 @@ def _make(name, variant, path, actuated, x_start, x_goal, u_limit) -> System:
     return System(name, variant, Path(path), robot, actuated, xs, xg, float(u_limit))
 
 
-def load(name: str, variant: str = "paper", actuated: Sequence[str] | None = None) -> System:
+def load(
+    name: str,
+    variant: str = "paper",
+    actuated: Sequence[str] | None = None,
+    *,
+    validate: bool = True,
+    allow: Collection[str] = (),
+) -> System:
     """Load a bundled system (``cartpole``, ``acrobot``, ``furuta``, ``double_cartpole``),
     a robot of example-robot-data (``double_pendulum``, ``ur5``, ``panda``), or any URDF path.
 
@@ -218,6 +249,11 @@ def load(name: str, variant: str = "paper", actuated: Sequence[str] | None = Non
         variant: ``"paper"`` (frictionless, the paper's systems) or ``"friction"``
             (joint friction a URDF-based prior model does not know); bundled systems only.
         actuated: actuated joint names; default: the URDF's transmissions, else all joints.
+        validate: check the URDF first (:func:`~hybridsmm.urdf_tools.validate_urdf`) and
+            that :math:`M(q)` is positive definite; ``False`` skips both, for a user who
+            knows better (a warning is logged).
+        allow: checks of :func:`~hybridsmm.urdf_tools.validate_urdf` to waive by name
+            (``"mimic"``, ``"floating_base"``).
 
     Raises:
         UnknownNameError: unknown system or variant (lists the valid ones), or an actuated
@@ -227,13 +263,22 @@ def load(name: str, variant: str = "paper", actuated: Sequence[str] | None = Non
     if name in SYSTEMS:
         task = protocol.SWINGUP_TASKS[name]
         return _make(
-            name, variant, urdf_path(name, variant), actuated, task.start, task.goal, task.u_limit
+            name,
+            variant,
+            urdf_path(name, variant),
+            actuated,
+            task.start,
+            task.goal,
+            task.u_limit,
+            validate,
+            allow,
         )
     if name in _ERD:
         path = example_robot_urdf(_ERD[name])
-        return _make(name, "urdf", path, actuated, None, None, protocol.U_LIMIT)
+        allow = (*allow, *_ERD_ALLOW.get(name, ()))
+        return _make(name, "urdf", path, actuated, None, None, protocol.U_LIMIT, validate, allow)
     if name.endswith(".urdf") or os.path.sep in name:
-        return from_urdf(name, actuated=actuated)
+        return from_urdf(name, actuated=actuated, validate=validate, allow=allow)
     raise UnknownNameError(
         f"unknown system {name!r}; bundled systems: {list(SYSTEMS)}, example-robot-data: "
         f"{list(_ERD)}, or pass a path to a .urdf file"
@@ -246,6 +291,9 @@ def from_urdf(
     x_start=None,
     x_goal=None,
     u_limit: float = protocol.U_LIMIT,
+    *,
+    validate: bool = True,
+    allow: Collection[str] = (),
 ) -> System:
     """A :class:`System` from any URDF (validated with yourdfpy before Pinocchio reads it).
 
@@ -255,5 +303,16 @@ def from_urdf(
         x_start, x_goal: optional ``(2 nq,)`` task states (default zeros).
         u_limit: input limit for evaluation [N or N·m] (default
             :data:`hybridsmm.protocol.U_LIMIT`).
+        validate, allow: as in :func:`load`.
     """
-    return _make(Path(path).stem, "urdf", os.fspath(path), actuated, x_start, x_goal, u_limit)
+    return _make(
+        Path(path).stem,
+        "urdf",
+        os.fspath(path),
+        actuated,
+        x_start,
+        x_goal,
+        u_limit,
+        validate,
+        allow,
+    )

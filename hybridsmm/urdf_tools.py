@@ -1,8 +1,8 @@
 """URDF reading, checking and editing with yourdfpy, before Pinocchio sees a file.
 
 * :func:`validate_urdf` parses a file and checks that it is physically meaningful
-  (positive masses, symmetric positive-definite inertias obeying the triangle
-  inequality, known joint references).
+  (one kinematic tree, physical masses and inertias, non-zero axes, no massless moving
+  subtree, no mimic joint or floating base unless waived).
 * :func:`read_actuated_joints` reads the actuated joints from ``<transmission>`` elements
   (yourdfpy 0.0.60 does not parse transmissions, so the XML is read directly).
 * :func:`perturb_urdf` writes a copy with scaled link masses/inertias (a wrong prior).
@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import os
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +22,13 @@ import yourdfpy
 from .exceptions import UnknownNameError, URDFError
 from .io import atomic_write
 
-__all__ = ["validate_urdf", "read_actuated_joints", "movable_joints", "perturb_urdf"]
+__all__ = [
+    "WAIVABLE",
+    "validate_urdf",
+    "read_actuated_joints",
+    "movable_joints",
+    "perturb_urdf",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -41,59 +47,198 @@ def _load(path: str | os.PathLike) -> yourdfpy.URDF:
         raise URDFError(f"could not parse URDF {path!r}: {err}") from err
 
 
-def validate_urdf(path: str | os.PathLike) -> yourdfpy.URDF:
-    """Parse and check a URDF; return the yourdfpy object.
+#: checks of :func:`validate_urdf` that a caller may waive by name (``allow=...``)
+WAIVABLE = ("mimic", "floating_base")
 
-    Checks: the file exists and parses; every link with an ``<inertial>`` has a finite
-    mass > 0 and a symmetric positive-definite inertia satisfying the triangle inequality
-    (:math:`I_1 + I_2 \\ge I_3` for the principal moments); at least one link has mass;
-    joints reference existing links.
+# relative tolerance of the inertia checks (positive semi-definite, triangle inequality)
+_INERTIA_RTOL = 1e-9
+
+
+def _check_inertial(link, path: str) -> float:
+    """The link's mass after checking its ``<inertial>`` against physics (0 if it has none).
+
+    A body has mass ``m > 0`` and a rotational inertia that is symmetric positive
+    *semi*-definite with principal moments obeying the triangle inequality
+    :math:`I_1 + I_2 \\ge I_3`: point masses (zero inertia) and thin rods (one zero
+    moment) are physical, and Pinocchio simulates them exactly. ``m = 0`` with a zero
+    inertia is a massless placeholder.
+    """
+    inertial = link.inertial
+    if inertial is None:
+        return 0.0
+    m = inertial.mass
+    inertia = np.asarray(inertial.inertia, dtype=float)
+    if m is not None and m == 0 and np.all(inertia == 0):
+        # a massless placeholder (e.g. ur5's ee_link, panda's link8): contributes nothing
+        _log.debug("link %r in %s is massless (mass 0, zero inertia)", link.name, path)
+        return 0.0
+    if m is None or not np.isfinite(m) or m <= 0:
+        raise URDFError(
+            f"link {link.name!r} in {path} has non-positive mass {m}; every <inertial> "
+            "needs mass > 0 (remove the <inertial> of a massless link, or give it mass 0 "
+            "and a zero inertia)"
+        )
+    if inertia.shape != (3, 3) or not np.all(np.isfinite(inertia)):
+        raise URDFError(
+            f"link {link.name!r} in {path} has an invalid inertia {inertia.tolist()}; give "
+            "finite ixx, ixy, ixz, iyy, iyz, izz"
+        )
+    if not np.allclose(inertia, inertia.T):
+        raise URDFError(f"link {link.name!r} in {path} has a non-symmetric inertia")
+    eig = np.linalg.eigvalsh(inertia)
+    tol = _INERTIA_RTOL * max(abs(eig[-1]), 1e-300)
+    if eig[0] < -tol:
+        raise URDFError(
+            f"link {link.name!r} in {path} has an inertia with a negative principal moment "
+            f"(principal moments {eig.tolist()}); a rotational inertia must be positive "
+            "semi-definite (a point mass has zero inertia, a thin rod one zero moment)"
+        )
+    if eig[0] + eig[1] < eig[2] - tol:
+        raise URDFError(
+            f"link {link.name!r} in {path} violates the triangle inequality of principal "
+            f"moments {eig.tolist()} (I1 + I2 >= I3): no physical body has this inertia"
+        )
+    return float(m)
+
+
+def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourdfpy.URDF:
+    """Parse and check a URDF against what the dynamics need; return the yourdfpy object.
+
+    Accepts what Pinocchio simulates correctly and refuses what would give NaN or a robot
+    other than the file describes. Checks, each naming the link or joint and the remedy:
+
+    * the file exists and parses; joints reference existing links;
+    * one kinematic tree: exactly one root link, no link with two parent joints, every
+      link reachable from the root (no loops);
+    * every ``<inertial>`` is physical (see :func:`_check_inertial`: ``m > 0``, inertia
+      positive semi-definite obeying the triangle inequality, or a massless placeholder);
+    * at least one movable (revolute, continuous, prismatic) joint; no planar or floating
+      joint; every movable joint has a non-zero axis and moves a subtree with mass (else
+      :math:`M(q)` is singular);
+    * non-negative ``<dynamics damping friction>``;
+    * no ``<mimic>`` on a movable joint (waive with ``allow=("mimic",)``: the joint is
+      then an independent coordinate, as Pinocchio builds it);
+    * no floating-base robot, recognised by two or more limbs of movable joints hanging
+      from a root link with mass (legged robots such as solo12; waive with
+      ``allow=("floating_base",)`` to study the robot with its base bolted to the world,
+      the root link's mass then plays no role).
+
+    Args:
+        path: the URDF file.
+        allow: names of checks to waive, from :data:`WAIVABLE`.
 
     Raises:
-        URDFError: naming the link or joint and the offending value.
+        URDFError: naming the link or joint, the offending value and the remedy.
+        UnknownNameError: an unknown name in ``allow``.
     """
+    allow = set(allow)
+    if allow - set(WAIVABLE):
+        raise UnknownNameError(
+            f"cannot waive {sorted(allow - set(WAIVABLE))}; waivable checks: {list(WAIVABLE)}"
+        )
     urdf = _load(path)
+    path = os.fspath(path)
     robot = urdf.robot
-    links = {link.name for link in robot.links}
+    links = {link.name: link for link in robot.links}
+    if not links:
+        raise URDFError(f"URDF {path} has no <link>")
+    parent_joint: dict[str, str] = {}
+    children: dict[str, list] = {}
     for joint in robot.joints:
         for end in (joint.parent, joint.child):
             if end not in links:
                 raise URDFError(f"joint {joint.name!r} references unknown link {end!r} in {path}")
-    total = 0.0
-    for link in robot.links:
-        inertial = link.inertial
-        if inertial is None:
-            continue
-        m = inertial.mass
-        inertia = np.asarray(inertial.inertia, dtype=float)
-        if m == 0 and np.all(inertia == 0):
-            # a massless placeholder (e.g. ur5's ee_link, panda's link8): contributes nothing
-            _log.debug("link %r in %s is massless (mass 0, zero inertia)", link.name, path)
-            continue
-        if m is None or not np.isfinite(m) or m <= 0:
+        if joint.child in parent_joint:
             raise URDFError(
-                f"link {link.name!r} in {path} has non-positive mass {m}; every <inertial> "
-                "needs mass > 0 (remove the <inertial> of a massless link, or give it mass 0 "
-                "and a zero inertia)"
+                f"link {joint.child!r} in {path} is the child of two joints "
+                f"({parent_joint[joint.child]!r} and {joint.name!r}): a kinematic loop; "
+                "hybridsmm needs a tree (open chains), so remove one of the joints"
             )
-        total += m
-        if not np.all(np.isfinite(inertia)) or not np.allclose(inertia, inertia.T):
-            raise URDFError(
-                f"link {link.name!r} in {path} has an invalid inertia {inertia.tolist()}"
-            )
-        eig = np.linalg.eigvalsh(inertia)
-        if eig[0] <= 0:
-            raise URDFError(
-                f"link {link.name!r} in {path} has a non-positive-definite inertia "
-                f"(principal moments {eig.tolist()}); inertias must be positive definite"
-            )
-        if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
-            raise URDFError(
-                f"link {link.name!r} in {path} violates the triangle inequality of principal "
-                f"moments {eig.tolist()} (I1 + I2 >= I3): no physical body has this inertia"
-            )
-    if total <= 0:
+        parent_joint[joint.child] = joint.name
+        children.setdefault(joint.parent, []).append(joint)
+    roots = [n for n in links if n not in parent_joint]
+    if len(roots) != 1:
+        raise URDFError(
+            f"URDF {path} has {len(roots)} root links {roots}; a robot needs exactly one "
+            "(connect the others with a fixed joint)"
+            if roots
+            else f"URDF {path} has no root link: every link has a parent joint (a loop)"
+        )
+    root = roots[0]
+
+    def subtree(link: str) -> list[str]:
+        out, todo = [], [link]
+        while todo:
+            n = todo.pop()
+            out.append(n)
+            todo.extend(j.child for j in children.get(n, []))
+        return out
+
+    reached = subtree(root)
+    if len(reached) != len(links):
+        lost = sorted(set(links) - set(reached))
+        raise URDFError(
+            f"links {lost} in {path} are not reachable from the root {root!r}: they form a "
+            "kinematic loop; hybridsmm needs a tree"
+        )
+    mass = {n: _check_inertial(links[n], path) for n in links}
+    if sum(mass.values()) <= 0:
         raise URDFError(f"URDF {path} has no link with mass; add <inertial> elements")
+    movable = [j for j in robot.joints if j.type in _MOVABLE]
+    for j in robot.joints:
+        if j.type in ("floating", "planar"):
+            raise URDFError(
+                f"joint {j.name!r} in {path} is {j.type} (several degrees of freedom); "
+                "hybridsmm supports 1-DoF joints only: make it fixed, or split it into "
+                "revolute/prismatic joints"
+            )
+    if not movable:
+        raise URDFError(
+            f"URDF {path} has no movable joint (revolute, continuous, prismatic); there is "
+            "nothing to simulate"
+        )
+    for j in movable:
+        axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
+        if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-12:
+            raise URDFError(
+                f"joint {j.name!r} in {path} has axis {axis.tolist()}; a {j.type} joint needs "
+                'a non-zero finite axis, e.g. <axis xyz="0 0 1"/>'
+            )
+        moved = subtree(j.child)
+        if sum(mass[n] for n in moved) <= 0:
+            raise URDFError(
+                f"joint {j.name!r} in {path} moves only massless links {moved}: the mass "
+                "matrix is singular there and the accelerations would be NaN; give a moved "
+                "link an <inertial> with mass, or make the joint fixed"
+            )
+        dyn = j.dynamics
+        for attr in ("damping", "friction"):
+            value = None if dyn is None else getattr(dyn, attr)
+            if value is not None and not float(value) >= 0:
+                raise URDFError(
+                    f"joint {j.name!r} in {path} has <dynamics {attr}={value}>; {attr} must "
+                    "be non-negative (a negative value would inject energy)"
+                )
+        if j.mimic is not None and "mimic" not in allow:
+            raise URDFError(
+                f"joint {j.name!r} in {path} mimics joint {j.mimic.joint!r}; hybridsmm does "
+                "not model mimic constraints. Pass allow=('mimic',) (validate_urdf) or "
+                "allow=['mimic'] (systems.load) to treat it as an independent coordinate, "
+                "or make it fixed"
+            )
+    if "floating_base" not in allow and mass[root] > 0:
+        limbs = [
+            c.child
+            for c in children.get(root, [])
+            if sum(jj.type in _MOVABLE for jj in robot.joints if jj.child in subtree(c.child)) >= 2
+        ]
+        if len(limbs) >= 2:
+            raise URDFError(
+                f"URDF {path} looks like a floating-base robot: {len(limbs)} limbs "
+                f"({limbs}) hang from the root link {root!r} of mass {mass[root]} kg; "
+                "hybridsmm simulates fixed-base robots only and would bolt this base to the "
+                "world. Pass allow=['floating_base'] to study it with its base fixed"
+            )
     return urdf
 
 
@@ -123,9 +268,11 @@ def read_actuated_joints(path: str | os.PathLike) -> list[str] | None:
     movable = movable_joints(path)
     for n in names:
         if n not in movable:
+            keep = [m for m in names if m in movable]
             raise URDFError(
-                f"transmission in {path} names joint {n!r}, which is not a movable joint; "
-                f"movable joints: {movable}"
+                f"transmission in {path} names joint {n!r}, which is not a movable joint "
+                f"(movable joints: {movable}); choose the actuated joints yourself, e.g. "
+                f"systems.load(path, actuated={keep})"
             )
     return names
 

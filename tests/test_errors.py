@@ -198,7 +198,7 @@ def test_massless_placeholder_link_is_accepted(tmp_path):
 
 
 def test_urdf_with_invalid_inertia_or_references(tmp_path):
-    with pytest.raises(E.URDFError, match="non-positive-definite inertia"):
+    with pytest.raises(E.URDFError, match="negative principal moment"):
         validate_urdf(_urdf(tmp_path, ixx=-0.01))
     with pytest.raises(E.URDFError, match="triangle inequality"):
         validate_urdf(_urdf(tmp_path, ixx=0.05))

@@ -118,6 +118,36 @@ class PinocchioRobot:
             raise URDFError(f"Pinocchio could not parse {path!r}: {err}") from err
         return cls(model, urdf_path=path)
 
+    def check_mass_matrix(self, samples: int = 3, seed: int = 0) -> None:
+        r"""Check that :math:`M(q)` is finite and positive definite at ``q = 0`` and at
+        ``samples - 1`` random configurations (angles in :math:`[-\pi, \pi]`, lengths in
+        [-1, 1] m, seeded), as the forward dynamics need.
+
+        A joint that moves no inertia about its own axis (e.g. a point mass on the axis of
+        a revolute joint) makes :math:`M` singular and :math:`\ddot q` NaN.
+
+        Raises:
+            URDFError: naming the joints whose diagonal entry vanishes (or all joints of
+                the offending configuration) and the remedy.
+        """
+        rng = np.random.default_rng(seed)
+        lim = np.where(self.angle_mask, np.pi, 1.0)
+        qs = np.vstack([np.zeros(self.nq), rng.uniform(-lim, lim, (max(samples, 1) - 1, self.nq))])
+        for M, q in zip(self._np_crba(qs), qs, strict=True):
+            scale = max(float(np.abs(np.diag(M)).max()), 1e-300) if np.isfinite(M).all() else 1.0
+            eig = np.linalg.eigvalsh(M) if np.isfinite(M).all() else np.array([np.nan])
+            if np.isfinite(eig).all() and eig[0] > 1e-12 * scale:
+                continue
+            diag = np.diag(M) if np.isfinite(M).all() else np.full(self.nq, np.nan)
+            bad = [self.joint_names[i] for i in range(self.nq) if not diag[i] > 1e-12 * scale]
+            raise URDFError(
+                f"the mass matrix of {self.urdf_path or 'the model'} is singular at q = "
+                f"{q.round(3).tolist()} (smallest eigenvalue {float(eig[0]):.3g}); joints "
+                f"{bad or list(self.joint_names)} move no inertia about their axes. Give the "
+                "links they move a non-zero inertia (not a point mass on the axis), or make "
+                "those joints fixed; systems.load(..., validate=False) skips this check"
+            )
+
     def joint_index(self, name: str) -> int:
         """Coordinate index of the joint ``name``.
 
