@@ -24,7 +24,7 @@ from typing import TypeVar
 import numpy as np
 import scipy.sparse as sp
 
-from ..exceptions import UnknownNameError
+from ..exceptions import InvalidValueError, UnknownNameError
 
 __all__ = [
     "StructuredNLP",
@@ -245,22 +245,56 @@ class SQPOptions:
     def __post_init__(self) -> None:
         self.hessian = parse_enum(HessianApproximation, self.hessian, "hessian approximation")
         self.elastic = parse_enum(ElasticMode, self.elastic, "elastic mode")
-        for name in ("tolerance", "feasibility_tolerance", "penalty_init", "qp_tolerance"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"SQPOptions.{name} must be > 0, got {getattr(self, name)}")
-        if not 0 < self.penalty_decrease <= 1:
-            raise ValueError(f"need 0 < penalty_decrease <= 1, got {self.penalty_decrease}")
-        if not 0 <= self.penalty_multiplier_fraction < float("inf"):
-            raise ValueError(
-                "need a finite penalty_multiplier_fraction >= 0, got "
-                f"{self.penalty_multiplier_fraction}"
-            )
-        if self.qp_nonconvex_iterations < 1 or self.qp_max_iterations < 1:
-            raise ValueError("qp_nonconvex_iterations and qp_max_iterations must be >= 1")
-        if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
-            raise ValueError(
-                f"need 0 < backtrack < 1 and 0 < armijo < 0.5, got {self.backtrack}, {self.armijo}"
-            )
+        _check_options(self)
+
+
+def _check_options(o: SQPOptions) -> None:
+    """Refuse option values the SQP cannot honour (each would fail late, loop forever or be
+    ignored): positive integers, positive finite numbers, ranges, booleans."""
+
+    def bad(name: str, why: str) -> None:
+        raise InvalidValueError(f"SQPOptions.{name}={getattr(o, name)!r}: {why}")
+
+    def real(v) -> bool:
+        return isinstance(v, int | float | np.integer | np.floating) and not isinstance(
+            v, bool | np.bool_
+        )
+
+    for name in ("max_iterations", "qp_max_iterations", "qp_nonconvex_iterations"):
+        v = getattr(o, name)
+        if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < 1:
+            bad(name, "must be a positive integer")
+    for name in (
+        "tolerance",
+        "feasibility_tolerance",
+        "penalty_init",
+        "penalty_max",
+        "qp_tolerance",
+        "qp_mu_eq",
+        "min_step",
+    ):
+        v = getattr(o, name)
+        if not real(v) or not 0 < v < np.inf:
+            bad(name, "must be a positive finite number")
+    if not real(o.penalty_growth) or not 1 < o.penalty_growth < np.inf:
+        bad("penalty_growth", "must be a finite number > 1 (the penalty must grow)")
+    if o.penalty_max < o.penalty_init:
+        bad("penalty_max", f"must be >= penalty_init={o.penalty_init!r}")
+    if not real(o.penalty_decrease) or not 0 < o.penalty_decrease <= 1:
+        bad("penalty_decrease", "need 0 < penalty_decrease <= 1")
+    if not real(o.penalty_multiplier_fraction) or not 0 <= o.penalty_multiplier_fraction < np.inf:
+        bad("penalty_multiplier_fraction", "need a finite value >= 0")
+    if not real(o.hessian_regularization) or not 0 <= o.hessian_regularization < np.inf:
+        bad("hessian_regularization", "need a finite value >= 0")
+    if not real(o.backtrack) or not 0 < o.backtrack < 1:
+        bad("backtrack", "need 0 < backtrack < 1")
+    if not real(o.armijo) or not 0 < o.armijo < 0.5:
+        bad("armijo", "need 0 < armijo < 0.5")
+    if o.min_step > 1:
+        bad("min_step", "need 0 < min_step <= 1 (a step length)")
+    for name in ("second_order_correction", "qp_cold_retry", "raise_on_failure"):
+        if not isinstance(getattr(o, name), bool):
+            bad(name, "must be True or False")
 
 
 @dataclass(frozen=True)
