@@ -17,7 +17,7 @@ import logging
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .exceptions import HybridSMMError
@@ -26,6 +26,37 @@ __all__ = ["main", "build_parser"]
 
 #: environment variable that turns on ``--debug``
 DEBUG_ENV = "HYBRIDSMM_DEBUG"
+
+
+# ------------------------------------------------------------------ argument types
+def _int_at_least(low: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``low`` (a usage error names the value otherwise)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"{value} must be >= {low}")
+        return value
+
+    parse.__name__ = f"integer >= {low}"
+    return parse
+
+
+_positive = _int_at_least(1)
+_non_negative = _int_at_least(0)
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0 < value < math.inf:
+        raise argparse.ArgumentTypeError(f"{value} must be a positive finite number")
+    return value
 
 
 # ------------------------------------------------------------------ handlers
@@ -198,13 +229,15 @@ def _add_generalization(sub) -> None:
     p.add_argument("--system", default="cartpole", help="bundled system (default cartpole)")
     p.add_argument("--variant", default="paper", choices=("paper", "friction"))
     p.add_argument("--model", default="smmc", choices=sorted(MODEL_KINDS), help="model kind")
-    p.add_argument("--n-train", type=int, default=1024, help="training transitions")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--epochs", type=int, default=2000)
-    p.add_argument("--patience", type=int, default=500, help="early stopping (0: off)")
-    p.add_argument("--n-test", type=int, default=None, help="test transitions (default paper)")
-    p.add_argument("--batch-size", type=int, default=256)
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default 1)")
+    p.add_argument("--n-train", type=_positive, default=1024, help="training transitions")
+    p.add_argument("--seed", type=_non_negative, default=0)
+    p.add_argument("--epochs", type=_positive, default=2000)
+    p.add_argument("--patience", type=_non_negative, default=500, help="early stopping (0: off)")
+    p.add_argument(
+        "--n-test", type=_positive, default=None, help="test transitions (default paper)"
+    )
+    p.add_argument("--batch-size", type=_positive, default=256)
+    p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
     p.add_argument("--json", type=Path, default=None, help="write the result here")
     p.add_argument("--save-model", type=Path, default=None, help="save the trained weights here")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -234,8 +267,8 @@ def _add_swingup(sub) -> None:
     p.add_argument("--checkpoint", default=None, help="weights of the trained model")
     p.add_argument("--method", choices=("rk4_shooting", "hermite_simpson"), default="rk4_shooting")
     p.add_argument("--grid", choices=sorted(GRIDS), default="paper")
-    p.add_argument("--switch-radius", type=float, default=None)
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--switch-radius", type=_positive_float, default=None)
+    p.add_argument("--workers", type=_positive, default=None)
     p.add_argument("--json", default=None, help="write the full result here")
     p.add_argument("--plot", default=None, help="PNG of nominal vs realised trajectories")
     p.add_argument("--no-progress", action="store_true")
@@ -250,12 +283,12 @@ def _add_swingup(sub) -> None:
     t.add_argument(
         "--systems", nargs="+", choices=SWINGUP_SYSTEMS, default=None, help="keep only these"
     )
-    t.add_argument("--seeds", type=int, default=None, help="seeds 0..SEEDS-1 (preset: 5)")
-    t.add_argument("--n-train", type=int, default=None, help="main row's N (preset: 8192)")
-    t.add_argument("--epochs", type=int, default=None, help="preset: 2000")
-    t.add_argument("--n-test", type=int, default=None, help="preset: 4096")
+    t.add_argument("--seeds", type=_positive, default=None, help="seeds 0..SEEDS-1 (preset: 5)")
+    t.add_argument("--n-train", type=_positive, default=None, help="main row's N (preset: 8192)")
+    t.add_argument("--epochs", type=_positive, default=None, help="preset: 2000")
+    t.add_argument("--n-test", type=_positive, default=None, help="preset: 4096")
     t.add_argument("--grid", choices=sorted(GRIDS), default=None, help="preset: paper")
-    t.add_argument("--workers", type=int, default=None)
+    t.add_argument("--workers", type=_positive, default=None)
     t.add_argument("--quick", action="store_true", help="only the main row (no BBNN-32768)")
     t.add_argument("--no-progress", action="store_true")
     t.set_defaults(func=_table1)
@@ -270,7 +303,7 @@ def _add_sweep(sub) -> None:
     p.add_argument("study", help=f"TOML file or preset name {list(PRESETS)}")
     p.add_argument("--results", default="results", help="output folder (default: results)")
     p.add_argument("--executor", choices=EXECUTORS, default="local")
-    p.add_argument("--workers", type=int, default=None, help="parallel jobs (default: cores)")
+    p.add_argument("--workers", type=_positive, default=None, help="parallel jobs (default: cores)")
     p.add_argument("--address", default=None, help="Ray cluster address (executor ray)")
     p.add_argument("--report", action="store_true", help="write Fig. 2, Table 1 and summary")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

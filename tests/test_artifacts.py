@@ -42,10 +42,12 @@ def test_trained_model_round_trips_and_refuses_another_system_or_variant(tmp_pat
         artifacts.load_trained_model("bbnn", load("cartpole", "friction"), path)
     with pytest.raises(CheckpointError, match="system 'cartpole' \\(asked: 'acrobot'\\)"):
         artifacts.load_trained_model("bbnn", load("acrobot"), path)
-    # a file from before the training record (weights and build only) still loads
+    # a file from before the training record (weights and build only) is refused: it would
+    # load as well for the Furuta pendulum (same nq, nu), and nothing could tell
     old = tmp_path / "old.pt"
     torch.save({"model_state": blob["model_state"], "build": blob["build"]}, old)
-    assert artifacts.load_trained_model("bbnn", cartpole, old).net.layers[0].out_features == 8
+    with pytest.raises(CheckpointError, match="do not record the system"):
+        artifacts.load_trained_model("bbnn", load("furuta"), old)
 
 
 def test_result_store_has_put_records(tmp_path, caplog):

@@ -183,9 +183,14 @@ def test_swingup_loads_trained_weights_and_rejects_bad_ones(tmp_path):
     sys_ = load("cartpole")
     assert load_trained_model("bbnn", sys_, w).net.layers[0].out_features == 8  # saved widths
     old = tmp_path / "old.pt"  # a file without the architecture record: paper widths
-    torch.save({"model_state": torch.load(w, weights_only=True)["model_state"]}, old)
+    blob = torch.load(w, weights_only=True)
+    torch.save({"model_state": blob["model_state"], "trained_on": blob["trained_on"]}, old)
     with pytest.raises(CheckpointError, match="do not match"):
         load_trained_model("bbnn", sys_, old)
+    bare = tmp_path / "bare.pt"  # weights only: they could belong to any same-sized system
+    torch.save({"model_state": blob["model_state"]}, bare)
+    with pytest.raises(CheckpointError, match="do not record the system"):
+        load_trained_model("bbnn", sys_, bare)
     with pytest.raises(CheckpointError, match="not found"):
         load_trained_model("smmc", sys_, tmp_path / "missing.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")

@@ -140,8 +140,8 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
     :func:`save_trained_model`.
 
     The architecture saved with the weights (widths, ``periodic``) is rebuilt; files
-    without it are the default architecture. Files that record what they were trained on
-    must match ``system`` (name, variant, state layout).
+    without it are the default architecture. The file must record what it was trained on
+    (system, variant, state layout), and that must match ``system``.
 
     Args:
         kind: model kind.
@@ -170,9 +170,18 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
             f"weights in {path} are of a {build['kind']!r} model, not {kind!r}; pass "
             f"--model {build['kind']}"
         )
-    trained_on = blob.get("trained_on", {}) if isinstance(blob, dict) else {}
-    if isinstance(trained_on, dict):
-        _check_trained_on(path, trained_on, system)
+    trained_on = blob.get("trained_on") if isinstance(blob, dict) else None
+    if not isinstance(trained_on, dict) or not {"system", "variant", "nq", "nu"} <= set(
+        trained_on
+    ):
+        # same-sized systems (cart-pole, Furuta: nq = 2, nu = 1) would load each other's
+        # weights without a word
+        raise CheckpointError(
+            f"weights in {path} do not record the system they were trained on (not written "
+            "by save_trained_model, or by an older hybridsmm); retrain, or re-save the model "
+            "with save_trained_model(model, path, kind=..., system=...)"
+        )
+    _check_trained_on(path, trained_on, system)
     saved_periodic = bool(build.get("periodic", False))
     if periodic is not None and saved_periodic != bool(periodic):
         raise CheckpointError(
@@ -180,6 +189,12 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
             "was asked for; remove the file to retrain"
         )
     hidden = build.get("hidden")
+    if hidden is not None and (
+        not isinstance(hidden, list | tuple)
+        or not hidden
+        or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden)
+    ):
+        raise CheckpointError(f"weights in {path} have malformed hidden widths {hidden!r}")
     model = build_model(
         kind,
         system,

@@ -32,6 +32,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import importlib
+import inspect
 import itertools
 import json
 import logging
@@ -43,7 +44,13 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from ..exceptions import DataError, HybridSMMError, MissingDependencyError, UnknownNameError
+from ..exceptions import (
+    DataError,
+    HybridSMMError,
+    InvalidValueError,
+    MissingDependencyError,
+    UnknownNameError,
+)
 from .artifacts import ResultStore
 
 __all__ = [
@@ -110,11 +117,52 @@ class Study:
     cells: list[Cell]
 
 
+def _check_axis(kind: str, axis: str, values: Any) -> None:
+    """An axis is a non-empty TOML array of names (systems, models) or integers (sizes
+    >= 1, seeds >= 0); a bare string would otherwise be split into its characters."""
+    if not isinstance(values, list) or not values:
+        raise DataError(
+            f"study section [{kind}]: {axis} = {values!r} must be a non-empty array, e.g. "
+            f"{axis} = [{values!r}]"
+        )
+    for v in values:
+        if axis in ("systems", "models"):
+            ok = isinstance(v, str) and v != ""
+        else:
+            ok = isinstance(v, int) and not isinstance(v, bool) and v >= (axis == "sizes")
+        if not ok:
+            want = (
+                "names"
+                if axis in ("systems", "models")
+                else ("positive integers" if axis == "sizes" else "non-negative integers")
+            )
+            raise DataError(f"study section [{kind}]: {axis} = {values!r} must hold {want}")
+
+
 def _expand(kind: str, table: Mapping[str, Any]) -> list[Cell]:
+    if not isinstance(table, Mapping):
+        raise DataError(f"study section [{kind}] must be a table, got {table!r}")
     axes = [a for a in _AXES[kind] if a in table]
     missing = [a for a in _AXES[kind] if a not in table]
     if missing:
         raise DataError(f"study section [{kind}] lacks {missing}; it needs {list(_AXES[kind])}")
+    for a in axes:
+        _check_axis(kind, a, table[a])
+    params = dict(inspect.signature(_resolve(kind)).parameters)
+    # each cell runner passes its **kwargs on to the experiment it runs
+    from .generalization import run_generalization
+    from .swingup import run_swingup
+
+    target = {"generalization": run_generalization, "swingup": run_swingup}[kind]
+    params.update(inspect.signature(target).parameters)
+    named = {k for k, p in params.items() if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)}
+    unknown = sorted(k for k in table if k not in axes and k not in named)
+    if unknown:
+        valid = sorted(named - set(_SINGULAR.values()) - {"results_dir"})
+        raise DataError(
+            f"study section [{kind}] has unknown keys {unknown}; axes: {list(_AXES[kind])}, "
+            f"other keys: {valid}"
+        )
     shared = {k: v for k, v in table.items() if k not in axes}
     cells: dict[str, Cell] = {}
     for combo in itertools.product(*(table[a] for a in axes)):
@@ -260,6 +308,12 @@ def run_study(
     todo = [c for c in _order(study.cells) if not store.has(c)]
     skipped = len(study.cells) - len(todo)
     _log.info("study %s: %d cells, %d already done", study.name, len(study.cells), skipped)
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
+        raise InvalidValueError(
+            f"workers must be a positive integer or None (all cores), got {workers!r}"
+        )
     workers = workers or os.cpu_count() or 1
     failures: list[tuple[Cell, BaseException]] = []
     bar = tqdm(total=len(todo), desc=f"study {study.name}", disable=not progress)

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from .. import protocol
-from ..exceptions import CheckpointError, UnknownNameError
+from ..exceptions import CheckpointError, InvalidValueError, UnknownNameError
 from ..integrators import RK4
 from ..systems import load as load_system
 from ..trajopt import SQPOptions, TrajectoryProblem, solve_trajectory
@@ -91,12 +91,22 @@ def run_swingup(
         JSON-serialisable dict: ``J``, ``final_distance``, best weights, solver statistics
         (status, iterations, KKT residual, max defect, time), timings, trajectories.
     """
+    if switch_radius is not None and not 0 < switch_radius < float("inf"):
+        raise InvalidValueError(f"switch_radius must be positive, got {switch_radius!r}")
+    if metric not in ("cost", "final_distance"):
+        raise UnknownNameError(f"unknown metric {metric!r}; valid: ['cost', 'final_distance']")
     if grid not in GRIDS:
         raise UnknownNameError(f"unknown grid {grid!r}; valid: {sorted(GRIDS)}")
     sys_ = load_system(system, variant="paper")
     if design_model is not None:
         net = design_model
     elif model == "true":
+        if checkpoint is not None:
+            raise CheckpointError(
+                f"model 'true' is the true Pinocchio model and takes no checkpoint, but "
+                f"checkpoint {str(checkpoint)!r} was given; pass the kind of the trained "
+                "model (e.g. --model smmc) or drop --checkpoint"
+            )
         net = sys_.true_model
     else:
         if checkpoint is None:

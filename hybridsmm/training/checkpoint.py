@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import pickle
-import zipfile
 from pathlib import Path
 
 import torch
@@ -55,14 +53,7 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
         raise CheckpointError(f"checkpoint not found: {path}; pass the file a run wrote")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except (
-        RuntimeError,
-        EOFError,
-        OSError,
-        ValueError,
-        zipfile.BadZipFile,
-        pickle.UnpicklingError,
-    ) as err:
+    except Exception as err:  # the safe unpickler raises many kinds (KeyError, ...) on junk
         raise CheckpointError(
             f"checkpoint {path} is corrupt or not a torch checkpoint ({type(err).__name__}: "
             f"{str(err)[:200]}); resume from an intact checkpoint or start a new run"
