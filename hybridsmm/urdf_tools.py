@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import os
 import xml.etree.ElementTree as ET
 from collections.abc import Collection, Mapping, Sequence
@@ -182,8 +183,6 @@ def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourd
             "kinematic loop; hybridsmm needs a tree"
         )
     mass = {n: _check_inertial(links[n], path) for n in links}
-    if sum(mass.values()) <= 0:
-        raise URDFError(f"URDF {path} has no link with mass; add <inertial> elements")
     movable = [j for j in robot.joints if j.type in _MOVABLE]
     for j in robot.joints:
         if j.type in ("floating", "planar"):
@@ -214,10 +213,14 @@ def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourd
         dyn = j.dynamics
         for attr in ("damping", "friction"):
             value = None if dyn is None else getattr(dyn, attr)
-            if value is not None and not float(value) >= 0:
+            try:
+                number = None if value is None else float(value)
+            except (TypeError, ValueError):
+                number = math.nan
+            if number is not None and not 0 <= number < math.inf:
                 raise URDFError(
                     f"joint {j.name!r} in {path} has <dynamics {attr}={value}>; {attr} must "
-                    "be non-negative (a negative value would inject energy)"
+                    "be a non-negative finite number (a negative value would inject energy)"
                 )
         if j.mimic is not None and "mimic" not in allow:
             raise URDFError(
@@ -226,6 +229,8 @@ def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourd
                 "allow=['mimic'] (systems.load) to treat it as an independent coordinate, "
                 "or make it fixed"
             )
+    if sum(mass.values()) <= 0:
+        raise URDFError(f"URDF {path} has no link with mass; add <inertial> elements")
     if "floating_base" not in allow and mass[root] > 0:
         limbs = [
             c.child
