@@ -29,8 +29,8 @@ import torch
 import hybridsmm as hs
 from hybridsmm import cli, exceptions, systems, urdf_tools
 from hybridsmm.experiments import artifacts, sweep
-from hybridsmm.trajopt import SQPOptions
 from hybridsmm.training import TrainingConfig
+from hybridsmm.trajopt import SQPOptions
 
 D = torch.float64
 TIMEOUT_S = 20
@@ -204,9 +204,15 @@ def cases() -> list[Case]:
     add(Case("bool u", lambda: m().state_derivative(x, torch.tensor([[True]])),
              check=lambda out: _close(out, m().state_derivative(x, torch.ones(1, 1, dtype=D)))))  # fmt: skip
     add(Case("acceleration q wrong size", lambda: m().acceleration(torch.zeros(3), torch.zeros(2), torch.zeros(1)), "(3,)"))  # fmt: skip
-    add(Case("bridge: integer q to aba",
-             lambda: _sys().robot.aba(torch.tensor([0, 1]), torch.tensor([1, 0]), torch.tensor([3, 0])),  # fmt: skip
-             check=lambda out: _close(out, ref()[0, 2:])))
+    add(
+        Case(
+            "bridge: integer q to aba",
+            lambda: _sys().robot.aba(
+                torch.tensor([0, 1]), torch.tensor([1, 0]), torch.tensor([3, 0])
+            ),  # fmt: skip
+            check=lambda out: _close(out, ref()[0, 2:]),
+        )
+    )
     add(Case("bridge: q wrong size", lambda: _sys().robot.mass_matrix(torch.zeros(3)), "(3,)"))
     add(Case("bridge: NaN q", lambda: _sys().robot.gravity(torch.full((2,), math.nan)), "NaN"))
     add(Case("float32 copy of a Pinocchio model",

@@ -22,8 +22,8 @@ import hybridsmm as hs
 from hybridsmm import systems
 from hybridsmm.exceptions import HybridSMMError, URDFError
 from hybridsmm.experiments import artifacts
-from hybridsmm.trajopt import SQPOptions
 from hybridsmm.training import TrainingConfig
+from hybridsmm.trajopt import SQPOptions
 
 sys.path.insert(0, str(Path(__file__).parent))
 import bad_inputs  # noqa: E402
@@ -141,7 +141,7 @@ def _fuzz_urdfs(n: int, tmp_path: Path) -> dict[str, int]:
         path = tmp_path / f"m{i}.urdf"
         path.write_text(text)
 
-        def run(path=path):
+        def run(path=path, i=i):
             s = systems.load(str(path))
             x = torch.as_tensor(np.random.default_rng(i).uniform(-1, 1, s.nx), dtype=D)
             with torch.no_grad():

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -78,7 +77,7 @@ def load_dataset(
     try:
         with np.load(path, allow_pickle=False) as f:
             arrays = {k: f[k] for k in f.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as err:
+    except Exception as err:  # a damaged zip raises many kinds (NotImplementedError, ...)
         raise DataError(f"{path} is not a readable .npz dataset ({err}); regenerate it") from err
     missing = [
         k

@@ -171,9 +171,7 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
             f"--model {build['kind']}"
         )
     trained_on = blob.get("trained_on") if isinstance(blob, dict) else None
-    if not isinstance(trained_on, dict) or not {"system", "variant", "nq", "nu"} <= set(
-        trained_on
-    ):
+    if not isinstance(trained_on, dict) or not {"system", "variant", "nq", "nu"} <= set(trained_on):
         # same-sized systems (cart-pole, Furuta: nq = 2, nu = 1) would load each other's
         # weights without a word
         raise CheckpointError(
