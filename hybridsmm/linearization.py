@@ -180,7 +180,8 @@ def discrete_jacobians(
         )
     dtype = _working_dtype(integrator)
     xs, us = _as_tensor(xs, "xs", dtype), _as_tensor(us, "us", dtype)
-    check_inputs(integrator.nq, integrator.nu, x=xs, u=us)
+    check_inputs(integrator.nq, integrator.nu, x=xs)
+    check_inputs(integrator.nq, integrator.nu, u=us)
     single = xs.ndim == 1
     if single != (us.ndim == 1):
         raise ShapeError(

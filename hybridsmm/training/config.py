@@ -13,7 +13,7 @@ from ..exceptions import InvalidValueError
 from ..integrators import INTEGRATORS
 from ..models import model_dtype
 
-__all__ = ["TrainingConfig", "TrainingResult", "TrainingConfigError", "require_model_dtype"]
+__all__ = ["TrainingConfig", "TrainingResult", "TrainingConfigError"]
 
 # config fields that do not change the numbers a run produces (may differ on resume)
 _RUNTIME_FIELDS = frozenset(
