@@ -50,3 +50,12 @@ def test_batched_sweep_writes_every_cell_and_resumes(tmp_path):
     assert seeds == {0, 1}
     again = sweep.run_study(st, tmp_path / "r", workers=1, progress=False)
     assert again == {"done": 0, "skipped": 2, "failed": 0}
+
+
+def test_fig2_preset_is_the_committed_study_smallest_sizes_first():
+    st = sweep.load_study("fig2")
+    gen = [c for c in st.cells if c.kind == "generalization"]
+    assert len(gen) == 4 * 2 * 6 * 3 * 2  # systems x models x sizes x seeds x (raw, periodic)
+    sizes = [c.params["n_train"] for c in sweep._order(gen)]
+    assert sizes == sorted(sizes) and sizes[0] == 256 and sizes[-1] == 8192
+    assert {c.params.get("periodic", False) for c in gen} == {False, True}

@@ -99,7 +99,7 @@ _AXES = {
 _SINGULAR = {"systems": "system", "models": "model", "sizes": "n_train", "seeds": "seed"}
 _PRESET_DIR = Path(__file__).resolve().parent / "presets"
 #: bundled study presets (``hybridsmm sweep quick``)
-PRESETS = ("quick", "paper", "table1", "table1_reduced")
+PRESETS = ("quick", "paper", "fig2", "table1", "table1_reduced")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -339,8 +339,13 @@ def _units(cells: list[Cell], batch: bool) -> list[list[Cell]]:
 
 
 def _order(cells: Iterable[Cell]) -> list[Cell]:
-    # generalization before swing-up (swing-up cells reuse the trained models)
-    return sorted(cells, key=lambda c: 0 if c.kind == "generalization" else 1)
+    # generalization before swing-up (swing-up cells reuse the trained models); within a
+    # kind the smallest training sets first, so an interrupted study has every system's
+    # small-N results (the sort is stable: the study's order otherwise)
+    return sorted(
+        cells,
+        key=lambda c: (0 if c.kind == "generalization" else 1, int(c.params.get("n_train", 0))),
+    )
 
 
 def run_study(
