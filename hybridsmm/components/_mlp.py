@@ -18,6 +18,17 @@ from ..exceptions import NonFiniteError, ShapeError, UnknownNameError
 ACTIVATIONS = ("tanh", "softplus", "sigmoid", "relu")
 
 
+def _value(name: str, z: torch.Tensor) -> torch.Tensor:
+    """Activation value at pre-activation ``z`` (no derivative: the plain forward pass)."""
+    if name == "tanh":
+        return torch.tanh(z)
+    if name == "softplus":
+        return nn.functional.softplus(z)
+    if name == "sigmoid":
+        return torch.sigmoid(z)
+    return torch.relu(z)
+
+
 def _act(name: str, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Activation value and derivative at pre-activation ``z``."""
     if name == "tanh":
@@ -222,7 +233,7 @@ class MLP(nn.Module):
         """``(..., in_features) -> (..., out_features)``."""
         h = self._embed(self._normalize_in(x))
         for layer in self.layers[:-1]:
-            h, _ = _act(self.activation, layer(h))
+            h = _value(self.activation, layer(h))
         y = self.layers[-1](h)
         return y * self.out_scale.to(y.dtype) if self._normalized else y
 
