@@ -3,10 +3,15 @@
 Both models use the paper's widths (SMM-C: four ``(32, 32, 32)`` tanh networks; BBNN:
 ``(128, 128, 128)``), the paper's trainer settings (AdamW, batch 256, RK4 at dt = 0.05,
 float64) and the same 8192 transitions. The authors' code measured SMM-C at 6-8x the
-BBNN's forward+backward time; hybridsmm aims below 2x.
+BBNN's forward+backward time; hybridsmm aims at 1.5x or less.
 
     python benchmarks/bench_training.py                    # cartpole, 1 thread
     python benchmarks/bench_training.py --system furuta --epochs 5 --threads 2
+    python benchmarks/bench_training.py --compile          # SMM-C stage by torch.compile
+
+``--compile`` (an experiment, not a library option) wraps the SMM-C's
+``acceleration_unchecked`` in :func:`torch.compile` (needs a C++ compiler); the first
+(warm-up) epoch then includes the compilation, printed separately.
 """
 
 from __future__ import annotations
@@ -22,13 +27,17 @@ from hybridsmm import data
 from hybridsmm.training import Trainer, TrainingConfig
 
 
-def epoch_times(kind: str, system, train, epochs: int, warmup: int) -> list[float]:
-    """Wall time of each epoch (optimiser steps only, no validation)."""
+def epoch_times(
+    kind: str, system, train, epochs: int, warmup: int, compile_stage: bool = False
+) -> list[float]:
+    """Wall time of each epoch (optimiser steps only, no validation), warm-up epochs first."""
     torch.manual_seed(0)
     model = hs.build_model(kind, system)
+    if compile_stage:
+        model.acceleration_unchecked = torch.compile(model.acceleration_unchecked, dynamic=False)
     cfg = TrainingConfig(epochs=warmup + epochs, patience=None, progress=False)
     res = Trainer(model, cfg).fit(train)  # val=None: no validation pass is timed
-    return res.history["epoch_time_s"][warmup:]
+    return res.history["epoch_time_s"]
 
 
 def main() -> None:
@@ -38,6 +47,7 @@ def main() -> None:
     p.add_argument("--epochs", type=int, default=5, help="timed epochs per model")
     p.add_argument("--warmup", type=int, default=1, help="untimed epochs first")
     p.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
+    p.add_argument("--compile", action="store_true", help="torch.compile the SMM-C stage")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     system = hs.systems.load(args.system)
@@ -45,14 +55,19 @@ def main() -> None:
     print(f"{args.system}: {args.n} transitions, batch 256, {args.threads} thread(s)")
     best, med = {}, {}
     for kind in ("bbnn", "smmc"):
-        t = epoch_times(kind, system, train, args.epochs, args.warmup)
+        compiled = args.compile and kind == "smmc"
+        t_all = epoch_times(kind, system, train, args.epochs, args.warmup, compiled)
+        t = t_all[args.warmup :]
         best[kind], med[kind] = min(t), statistics.median(t)
         times = ", ".join(f"{x:.3f}" for x in t)
-        print(f"  {kind:5s} min {best[kind]:.3f} s/epoch, median {med[kind]:.3f} ({times})")
+        name = "smmc (compiled)" if compiled else kind
+        print(f"  {name:5s} min {best[kind]:.3f} s/epoch, median {med[kind]:.3f} ({times})")
+        if compiled and args.warmup:
+            print(f"    warm-up epoch incl. compilation: {t_all[0]:.1f} s")
     # the minimum is the epoch least disturbed by other processes on a shared machine
     print(
         f"  ratio SMM-C / BBNN = {best['smmc'] / best['bbnn']:.2f}x (min), "
-        f"{med['smmc'] / med['bbnn']:.2f}x (median); goal < 2x, authors' code 6-8x"
+        f"{med['smmc'] / med['bbnn']:.2f}x (median); goal <= 1.5x, authors' code 6-8x"
     )
 
 
