@@ -100,7 +100,7 @@ def test_local_sweep_resumes_and_reports(tmp_path):
     paths = report.write_report(out)
     assert Path(paths["fig2"]).stat().st_size > 1000
     summary = Path(paths["summary"]).read_text()
-    assert "cartpole" in summary and "ratio bbnn/smmc" in summary
+    assert "cartpole" in summary and "bbnn / smmc" in summary
     table = report.generalization_table(report.load_records(out, "generalization"))
     assert set(table["cartpole"]) == {"smmc", "bbnn"}
     assert table["cartpole"]["smmc"][64][2] == 2  # two seeds
@@ -254,3 +254,27 @@ def test_table1_counts_converged_plans_and_labels_the_bigger_bbnn():
     assert tab["bbnn"]["converged"][0] == pytest.approx(1 / 3)
     md = report.table1_markdown(report.swingup_table(recs))
     assert "3/3 converged" in md and "1/3 converged" in md and "0/1 converged" in md
+
+
+def test_fig2_ratio_is_per_seed_and_checked_against_the_claim():
+    from hybridsmm.experiments import report
+
+    def rec(model, seed, mse, periodic=False):
+        p = {"system": "acrobot", "model": model, "n_train": 256, "seed": seed}
+        if periodic:
+            p["periodic"] = True
+        return {"cell": {"params": p}, "result": {"metrics": {"test_mse": mse}}}
+
+    recs = [rec("smmc", s, v) for s, v in enumerate((0.1, 1.0, 0.2))]
+    recs += [rec("bbnn", s, v) for s, v in enumerate((2.0, 3.0, 4.0))]
+    recs += [rec("smmc", 0, 0.01, True), rec("bbnn", 0, 1.0, True)]
+    table = report.generalization_table(recs)
+    r = report.seed_ratio(table, "acrobot", "bbnn", "smmc", 256)
+    assert sorted(r.by_seed.values()) == [3.0, 20.0, 20.0] and r.median == 20.0
+    assert table["acrobot"]["smmc"][256].median == 0.2
+    md = report._fig2_markdown(table)
+    assert "20× [3, 20] ✓" in md and "100× [100, 100] ✓" in md
+    recs[1] = rec("smmc", 1, 1.0)
+    recs[0] = rec("smmc", 0, 1.0)
+    md = report._fig2_markdown(report.generalization_table(recs))
+    assert "✗" in md

@@ -337,4 +337,4 @@ def plot_generalization(
     if not dicts:
         raise DataError("no results to plot; pass result dicts or JSON paths")
     table = generalization_table(dicts, metric)
-    return plot_fig2(table, out, ylabel=f"{metric} (mean ± std over seeds)")
+    return plot_fig2(table, out, ylabel=f"{metric} (median, min–max over seeds)")

@@ -15,7 +15,7 @@ import math
 import os
 from collections import defaultdict
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -29,6 +29,9 @@ __all__ = [
     "generalization_table",
     "swingup_table",
     "plot_fig2",
+    "SeedStats",
+    "seed_ratio",
+    "PAPER_MIN_RATIO",
     "table1_markdown",
     "model_label",
     "write_report",
@@ -62,9 +65,47 @@ def model_label(params: dict) -> str:
     return f"{model}+periodic" if params.get("periodic") else model
 
 
-def _stats(values: list[float]) -> tuple[float, float, int]:
+class SeedStats(NamedTuple):
+    """Statistics of one metric over seeds (indexable as ``(mean, std, n)`` as before)."""
+
+    mean: float
+    std: float
+    n: int
+    median: float
+    lo: float
+    hi: float
+    by_seed: dict
+
+
+def _stats(values: list[float], seeds: list | None = None) -> SeedStats:
     a = np.asarray(values, dtype=float)
-    return float(a.mean()), float(a.std()), int(a.size)
+    keys = seeds if seeds is not None else list(range(a.size))
+    return SeedStats(
+        float(a.mean()),
+        float(a.std()),
+        int(a.size),
+        float(np.median(a)),
+        float(a.min()),
+        float(a.max()),
+        dict(zip(keys, a.tolist(), strict=True)),
+    )
+
+
+#: the paper's claim checked by the report: BBNN / SMM-C test MSE at least this at every N
+PAPER_MIN_RATIO = 10.0
+
+
+def seed_ratio(table: dict, system: str, num: str, den: str, n: int) -> SeedStats | None:
+    """Per-seed ratio ``num / den`` of a metric at one size (seeds present in both), e.g.
+    BBNN over SMM-C test MSE; ``None`` if no seed has both."""
+    a = table.get(system, {}).get(num, {}).get(n)
+    b = table.get(system, {}).get(den, {}).get(n)
+    if a is None or b is None:
+        return None
+    common = sorted(set(a.by_seed) & set(b.by_seed), key=str)
+    if not common:
+        return None
+    return _stats([a.by_seed[k] / b.by_seed[k] for k in common], common)
 
 
 def _panel(params: dict) -> str:
@@ -76,20 +117,24 @@ def _panel(params: dict) -> str:
 def generalization_table(
     records: list[dict], metric: str = "test_mse"
 ) -> dict[str, dict[str, dict[int, tuple]]]:
-    """``{system: {model: {n_train: (mean, std, n_seeds)}}}`` of a metric (test MSE).
+    """``{system: {model: {n_train: SeedStats}}}`` of a metric (test MSE) over seeds.
 
-    Records of another variant than the paper's are kept apart, under
-    ``"<system> (<variant>)"``.
+    :class:`SeedStats` holds mean, std, count, median, min, max and the value of each seed
+    (``stats[0:3]`` is ``(mean, std, n)``). Records of another variant than the paper's are
+    kept apart, under ``"<system> (<variant>)"``.
     """
-    acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
-    for rec in records:
+    acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(dict)))
+    for i, rec in enumerate(records):
         p = record_params(rec)
         value = record_value(rec, metric)
         if value is None or not {"system", "model", "n_train"} <= p.keys():
             continue
-        acc[_panel(p)][model_label(p)][int(p["n_train"])].append(value)
+        acc[_panel(p)][model_label(p)][int(p["n_train"])][p.get("seed", f"#{i}")] = value
     return {
-        s: {m: {n: _stats(v) for n, v in sorted(by_n.items())} for m, by_n in models.items()}
+        s: {
+            m: {n: _stats(list(v.values()), list(v)) for n, v in sorted(by_n.items())}
+            for m, by_n in models.items()
+        }
         for s, models in acc.items()
     }
 
@@ -128,10 +173,11 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
 
 
 def plot_fig2(
-    table: dict, path: str | os.PathLike, ylabel: str = "test MSE (mean ± std over seeds)"
+    table: dict, path: str | os.PathLike, ylabel: str = "test MSE (median, min–max over seeds)"
 ) -> Path:
     """Error against training-set size (paper Fig. 2): one panel per system, log–log, one
-    line per model with a band of ± one standard deviation over seeds.
+    line per model through the median over seeds with a band from the smallest to the
+    largest seed.
 
     Args:
         table: :func:`generalization_table`'s ``{system: {model: {n: (mean, std, n)}}}``.
@@ -156,15 +202,16 @@ def plot_fig2(
     for ax, s in zip(axes[0], systems, strict=True):
         for model, by_n in sorted(table[s].items()):
             ns = np.array(sorted(by_n))
-            mean = np.array([by_n[n][0] for n in ns])
-            std = np.array([by_n[n][1] for n in ns])
-            (line,) = ax.plot(ns, mean, "o-", label=model)
-            lo = np.clip(mean - std, mean * 1e-3, None)
-            ax.fill_between(ns, lo, mean + std, color=line.get_color(), alpha=0.2)
+            med = np.array([by_n[n].median for n in ns])
+            lo = np.array([by_n[n].lo for n in ns])
+            hi = np.array([by_n[n].hi for n in ns])
+            style = "s--" if model.endswith("+periodic") else "o-"
+            (line,) = ax.plot(ns, med, style, label=model)
+            ax.fill_between(ns, lo, hi, color=line.get_color(), alpha=0.15)
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
-        ax.set_title(s)
-        ax.set_xlabel("training transitions")
+        ax.set_title(s.replace("_", " "))
+        ax.set_xlabel("training transitions N")
         ax.set_ylabel(ylabel)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
@@ -217,23 +264,36 @@ def table1_markdown(sw: dict) -> str:
 
 
 def _fig2_markdown(gen: dict) -> str:
+    """Per system: median [min, max] test MSE of each model and size, and the per-seed
+    BBNN / SMM-C ratio (median [min, max]) checked against the paper's claim."""
     lines = []
     for s in sorted(gen):
         models = sorted(gen[s])
+        pairs = [(b, c) for b, c in (("bbnn", "smmc"), ("bbnn+periodic", "smmc+periodic"))
+                 if b in gen[s] and c in gen[s]]  # fmt: skip
         sizes = sorted({n for m in models for n in gen[s][m]})
+        head = [*models, *(f"{b} / {c}" for b, c in pairs)]
         lines += [
             f"### {s}",
             "",
-            "| N | " + " | ".join(models) + " | ratio bbnn/smmc |",
-            "|---" * (len(models) + 2) + "|",
+            "| N | " + " | ".join(head) + " |",
+            "|---" * (len(head) + 1) + "|",
         ]
         for n in sizes:
-            vals = [gen[s][m].get(n) for m in models]
-            row = [_fmt(v) if v else "–" for v in vals]
-            b, c = gen[s].get("bbnn", {}).get(n), gen[s].get("smmc", {}).get(n)
-            ratio = f"{b[0] / c[0]:.1f}×" if b and c and c[0] > 0 else "–"
-            lines.append(f"| {n} | " + " | ".join(row) + f" | {ratio} |")
+            row = []
+            for m in models:
+                v = gen[s][m].get(n)
+                row.append(f"{v.median:.3g} [{v.lo:.3g}, {v.hi:.3g}] ({v.n})" if v else "–")
+            for b, c in pairs:
+                r = seed_ratio(gen, s, b, c, n)
+                ok = "" if r is None else (" ✓" if r.median >= PAPER_MIN_RATIO else " ✗")
+                row.append(f"{r.median:.3g}× [{r.lo:.3g}, {r.hi:.3g}]{ok}" if r else "–")
+            lines.append(f"| {n} | " + " | ".join(row) + " |")
         lines.append("")
+    lines.append(
+        f"Ratios are per seed (same data for both models), median [min, max] over seeds; ✓: "
+        f"the median is ≥ {PAPER_MIN_RATIO:g}, the paper's claim at every N."
+    )
     return "\n".join(lines)
 
 
@@ -255,7 +315,7 @@ def write_report(results_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     summary = [
         "# hybridsmm reproduction summary",
         "",
-        "## Generalization (paper Fig. 2): test MSE, mean ± std over seeds",
+        "## Generalization (paper Fig. 2): test MSE, median [min, max] over seeds (count)",
         "",
         _fig2_markdown(gen) if gen else "_no generalization results_",
         "",
@@ -285,6 +345,11 @@ def _jsonable(table: dict) -> dict:
     def conv(v):
         if isinstance(v, dict):
             return {str(k): conv(x) for k, x in v.items()}
+        if isinstance(v, SeedStats):
+            return {
+                "mean": v.mean, "std": v.std, "n": v.n, "median": v.median, "min": v.lo,
+                "max": v.hi, "by_seed": {str(k): x for k, x in v.by_seed.items()},
+            }  # fmt: skip
         if isinstance(v, tuple):
             return {"mean": v[0], "std": v[1], "n": v[2]}
         return v
