@@ -9,7 +9,15 @@ from hybridsmm.data import TransitionDataset, sample_transitions
 from hybridsmm.exceptions import DataError, NonFiniteError, ShapeError
 from hybridsmm.scaling import DataScales, calibrate, is_calibrated
 
-torch.set_default_dtype(torch.float64)
+
+@pytest.fixture(autouse=True)
+def _float64_tensors():
+    """Literal tensors of these tests in float64, restored after each test (a global
+    default would leak into other test modules)."""
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(old)
 
 
 def _scaled(ds: TransitionDataset, factor: float) -> TransitionDataset:
