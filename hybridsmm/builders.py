@@ -16,12 +16,25 @@ term             options
                  ``known+residual`` (Pinocchio + learned PSD correction)
 ``potential``    ``known`` (Pinocchio gravity), ``learned`` (MLP), ``zero``,
                  ``known+residual``
-``input``        ``known`` (selection of the actuated joints), ``learned`` (MLP),
-                 ``known+residual``
+``input``        ``known`` (the actuated joints through their gears,
+                 :math:`B = S\\,\\mathrm{diag}(G)`, :math:`G` from ``<mechanicalReduction>``),
+                 ``gear`` (the same with learnable gears, started from the data),
+                 ``learned`` (MLP), ``known+residual``, or an
+                 :class:`~hybridsmm.components.InputMatrix` instance
 ``dissipation``  ``zero``, ``known`` (URDF ``<dynamics>`` friction, fixed),
                  ``friction`` (viscous + Coulomb, learnable, initialised from the URDF),
+                 ``friction_from_data`` (the same, started from the data),
                  ``learned`` (MLP), ``known+residual``, ``friction+residual``
+``armature``     ``None`` (no armature term), numbers (known: Pinocchio's
+                 ``model.armature``, fused ABA), ``learnable`` (positive, started from
+                 the data), or a :class:`~hybridsmm.components.JointArmature` (e.g.
+                 learnable from a prior)
 ===============  =====================================================================
+
+"Started from the data": :func:`hybridsmm.scaling.calibrate` (run by the trainers before
+the first epoch) fits the learnable gears, armature and friction coefficients of such a
+model to the training data by linear least squares, since the manipulator equation is
+linear in them; training then refines them with the rest.
 """
 
 from __future__ import annotations
@@ -29,12 +42,15 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from .components import (
+    ArmatureMassMatrix,
     CholeskyMassMatrixNet,
     DissipationNet,
     DissipationSum,
     ForceNet,
+    InputMatrix,
     InputMatrixNet,
     InputMatrixSum,
+    JointArmature,
     JointFriction,
     MassMatrixSum,
     PinocchioMassMatrix,
@@ -150,7 +166,7 @@ def from_urdf(
     system: System | str,
     mass: str = "known",
     potential: str = "known",
-    input: str = "known",
+    input: str | InputMatrix = "known",
     dissipation: str = "zero",
     hidden: Sequence[int] | None = None,
     activation: str = "tanh",
@@ -158,6 +174,7 @@ def from_urdf(
     actuated: Sequence[str] | None = None,
     physical: str = "log_cholesky",
     periodic: bool = False,
+    armature: str | float | Sequence[float] | JointArmature | None = None,
 ) -> StructuredMechanicalModel:
     """Compose an SMM-C from a URDF, choosing per term what is known and what is learned.
 
@@ -173,6 +190,10 @@ def from_urdf(
             :class:`~hybridsmm.components.physical.InertialParameters`. ``mass`` and
             ``potential`` both ``physical`` share one set of parameters.
         periodic: the learned terms see angles as ``(cos q_i, sin q_i)`` (see :func:`smmc`).
+        armature: joint armature (reflected rotor inertia) added to the URDF's mass matrix,
+            :math:`M = M_{\\text{links}}(q) + \\mathrm{diag}(a)` (module docstring table);
+            with ``mass="known"`` it goes through Pinocchio's ``model.armature`` so the model
+            stays one fused ABA call.
 
     Returns:
         a float64 :class:`~hybridsmm.models.StructuredMechanicalModel`; known terms hold no
@@ -184,6 +205,14 @@ def from_urdf(
     h = tuple(hidden) if hidden is not None else paper_widths(system.name)[0]
     per = _periodic(periodic, system.angle_mask, nq)
     shared: list[InertialParameters] = []
+    arm = _armature(armature, nq)
+    if arm is not None and mass != "known":
+        raise InvalidValueError(
+            f"armature is added to the URDF's mass matrix: use it with mass='known', not {mass!r}"
+        )
+    if arm is not None:  # M and V on one robot whose model holds the armature: fused ABA
+        arm_mass = ArmatureMassMatrix(robot, arm)
+        robot = arm_mass.robot
 
     def inertial() -> InertialParameters:  # one parameter set for M and V
         if not shared:
@@ -191,7 +220,7 @@ def from_urdf(
         return shared[0]
 
     masses = {
-        "known": lambda: PinocchioMassMatrix(robot),
+        "known": lambda: arm_mass if arm is not None else PinocchioMassMatrix(robot),
         "learned": lambda: CholeskyMassMatrixNet(nq, h, activation, periodic=per),
         "known+residual": lambda: MassMatrixSum(
             PinocchioMassMatrix(robot),
@@ -210,6 +239,7 @@ def from_urdf(
     }
     inputs = {
         "known": system.selection_matrix,
+        "gear": lambda: _from_data(system.selection_matrix(learnable_gear=True)),
         "learned": lambda: InputMatrixNet(nq, nu, h, activation, periodic=per),
         "known+residual": lambda: InputMatrixSum(
             system.selection_matrix(), _zero_input_net(nq, nu, h, activation, per)
@@ -219,6 +249,7 @@ def from_urdf(
         "zero": lambda: ZeroDissipation(nq),
         "known": lambda: JointFriction.from_robot(robot),
         "friction": lambda: JointFriction.from_robot(robot, learnable=True),
+        "friction_from_data": lambda: _from_data(JointFriction.from_robot(robot, learnable=True)),
         "learned": lambda: DissipationNet(nq, h, activation, periodic=per),
         "known+residual": lambda: DissipationSum(
             JointFriction.from_robot(robot),
@@ -232,11 +263,32 @@ def from_urdf(
     model = StructuredMechanicalModel(
         _options("mass", masses, mass)(),
         _options("potential", potentials, potential)(),
-        input_matrix=_options("input", inputs, input)(),
+        input_matrix=input
+        if isinstance(input, InputMatrix)
+        else _options("input", inputs, input)(),
         dissipation=_options("dissipation", dissipations, dissipation)(),
         angle_mask=system.angle_mask,
     )
     return model.double()
+
+
+def _armature(armature, nq: int) -> JointArmature | None:
+    if armature is None or isinstance(armature, JointArmature):
+        return armature
+    if isinstance(armature, str):
+        if armature != "learnable":
+            raise UnknownNameError(
+                f"unknown armature option {armature!r}; valid: None, numbers, 'learnable', "
+                "or a JointArmature"
+            )
+        return JointArmature(nq, learnable=True)
+    return JointArmature(nq, armature)
+
+
+def _from_data(term):
+    """Mark a learnable physical term to be started from the data (calibrate)."""
+    term.from_data = True
+    return term
 
 
 def _zero_potential_net(nq, h, activation, per):

@@ -65,23 +65,35 @@ def rk4_step(
 
 
 class Integrator(nn.Module, ABC):
-    """Base discrete model: ``step(x, u) -> x_next`` over one step ``dt`` [s].
+    r"""Base discrete model: ``step(x, u) -> x_next`` over one step ``dt`` [s].
 
     A subclass implements :meth:`step_unchecked` and sets the class attribute ``order``.
+    The built-in integrators take ``substeps``: one step of ``dt`` (one control period,
+    input held) is ``substeps`` steps of :math:`h = dt/\text{substeps}`, so the one-step
+    error falls as :math:`\text{substeps}^{-\text{order}}` (e.g. to match an engine
+    that integrates 5 times per control period).
 
     Args:
         model: a :class:`~hybridsmm.models.DynamicsModel`.
         dt: time step [s], > 0.
+        substeps: sub-steps per step, a positive integer.
+
+    Attributes:
+        h: the sub-step ``dt / substeps`` [s].
     """
 
     order: int = 0
 
-    def __init__(self, model: DynamicsModel, dt: float):
+    def __init__(self, model: DynamicsModel, dt: float, substeps: int = 1):
         super().__init__()
         if not dt > 0:
             raise ShapeError(f"time step dt must be positive, got {dt}")
+        if int(substeps) != substeps or substeps < 1:
+            raise ShapeError(f"substeps must be a positive integer, got {substeps!r}")
         self.model = model
         self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.h = self.dt / self.substeps
         self.nq, self.nu = model.nq, model.nu
 
     def step(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -109,29 +121,42 @@ class Integrator(nn.Module, ABC):
         return self.step(x, u)
 
 
-class Euler(Integrator):
+class _Substepped(Integrator):
+    """A built-in integrator: ``step_unchecked`` is ``substeps`` calls of ``_advance``."""
+
+    @abstractmethod
+    def _advance(self, x: torch.Tensor, u: torch.Tensor, h: float) -> torch.Tensor:
+        """One sub-step of length ``h``."""
+
+    def step_unchecked(self, x, u):
+        for _ in range(self.substeps):
+            x = self._advance(x, u, self.h)
+        return x
+
+
+class Euler(_Substepped):
     r"""Explicit Euler: :math:`x_{k+1} = x_k + h f(x_k, u_k)`."""
 
     order = 1
 
-    def step_unchecked(self, x, u):
-        return x + self.dt * self.model.state_derivative_unchecked(x, u)
+    def _advance(self, x, u, h):
+        return x + h * self.model.state_derivative_unchecked(x, u)
 
 
-class SemiImplicitEuler(Integrator):
+class SemiImplicitEuler(_Substepped):
     r"""Semi-implicit (symplectic) Euler: :math:`\dot q_{k+1} = \dot q_k + h\ddot q(q_k,\dot q_k,
     u_k)`, :math:`q_{k+1} = q_k + h \dot q_{k+1}`."""
 
     order = 1
 
-    def step_unchecked(self, x, u):
+    def _advance(self, x, u, h):
         n = self.nq
         q, v = x[..., :n], x[..., n:]
-        v1 = v + self.dt * self.model.acceleration_unchecked(q, v, u)
-        return torch.cat([q + self.dt * v1, v1], -1)
+        v1 = v + h * self.model.acceleration_unchecked(q, v, u)
+        return torch.cat([q + h * v1, v1], -1)
 
 
-class RK4(Integrator):
+class RK4(_Substepped):
     r"""Classic fourth-order Runge–Kutta with zero-order-hold input (:func:`rk4_step`):
 
     .. math::
@@ -142,9 +167,9 @@ class RK4(Integrator):
 
     order = 4
 
-    def step_unchecked(self, x, u):
+    def _advance(self, x, u, h):
         f = self.model.state_derivative_unchecked
-        return rk4_step(lambda y, _t: f(y, u), x, self.dt)
+        return rk4_step(lambda y, _t: f(y, u), x, h)
 
 
 #: integrator name -> class, for :func:`make_integrator`
@@ -155,8 +180,9 @@ INTEGRATORS: dict[str, type[Integrator]] = {
 }
 
 
-def make_integrator(name: str, model: DynamicsModel, dt: float) -> Integrator:
-    """Integrator by name (``"euler"``, ``"semi_implicit_euler"``, ``"rk4"``).
+def make_integrator(name: str, model: DynamicsModel, dt: float, substeps: int = 1) -> Integrator:
+    """Integrator by name (``"euler"``, ``"semi_implicit_euler"``, ``"rk4"``), with
+    ``substeps`` sub-steps per step of ``dt``.
 
     Raises:
         UnknownNameError: listing the valid names.
@@ -167,7 +193,7 @@ def make_integrator(name: str, model: DynamicsModel, dt: float) -> Integrator:
         raise UnknownNameError(
             f"unknown integrator {name!r}; valid ones: {sorted(INTEGRATORS)}"
         ) from None
-    return cls(model, dt)
+    return cls(model, dt, substeps)
 
 
 Policy = Callable[[torch.Tensor, int], torch.Tensor]

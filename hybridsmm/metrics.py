@@ -50,7 +50,9 @@ def prediction_loss(pred: torch.Tensor, target: torch.Tensor, angle_mask) -> tor
     return (d * d).sum(-1).mean(-1)
 
 
-def _stepper(model: DynamicsModel | Integrator, dt: float, integrator: str) -> Integrator:
+def _stepper(
+    model: DynamicsModel | Integrator, dt: float, integrator: str, substeps: int = 1
+) -> Integrator:
     if isinstance(model, Integrator):
         if not math.isclose(model.dt, dt, rel_tol=1e-9):
             raise DataError(
@@ -60,7 +62,7 @@ def _stepper(model: DynamicsModel | Integrator, dt: float, integrator: str) -> I
         return model
     if not isinstance(model, DynamicsModel):
         raise TypeError(f"expected a DynamicsModel or Integrator, got {type(model).__name__}")
-    return make_integrator(integrator, model, dt)
+    return make_integrator(integrator, model, dt, substeps)
 
 
 def _check(step: Integrator, ds: TransitionDataset) -> None:
@@ -77,6 +79,7 @@ def one_step_errors(
     dataset: TransitionDataset,
     integrator: str = "rk4",
     batch_size: int = 8192,
+    substeps: int = 1,
 ) -> torch.Tensor:
     r"""Wrapped one-step errors :math:`x'_i \ominus f^d(x_i, u_i)`, ``(N, 2 nq)``.
 
@@ -86,8 +89,9 @@ def one_step_errors(
         dataset: the transitions.
         integrator: integrator name when ``model`` is continuous.
         batch_size: evaluation chunk size (memory only).
+        substeps: sub-steps per step when ``model`` is continuous.
     """
-    step = _stepper(model, dataset.dt, integrator)
+    step = _stepper(model, dataset.dt, integrator, substeps)
     _check(step, dataset)
     dtype = next((p.dtype for p in step.parameters()), dataset.x.dtype)
     out = []

@@ -19,6 +19,26 @@ once, from the training data, before training:
   \ddot q)_i\big)`; a learned :math:`B` to :math:`s_{\tau,i}/s_{u,j}`; a learned potential to
   :math:`\bar{s_\tau \ell}`; a black-box network's output to :math:`s_{\ddot q}`.
 
+* a positive-semidefinite mass residual on a known mass matrix starts at 1 % of the known
+  diagonal, :math:`\Delta M_0 \approx 10^{-2}\,\mathrm{diag}(M_{\text{known}})` (not at
+  :math:`\approx 10^{-9}` of it);
+* learnable physical actuator terms marked ``from_data`` (a gear, armature or friction that
+  the URDF does not give, :func:`hybridsmm.builders.from_urdf` with ``input="gear"``,
+  ``armature="learnable"`` or ``dissipation="friction_from_data"``) start at the linear
+  least-squares fit of the manipulator equation, which is linear in them: per joint
+  :math:`i` (actuator :math:`j`),
+
+  .. math::
+
+      a_i \ddot q_i + b_i \dot q_i + c_i \tanh(\dot q_i/s) - G_j u_j
+      = -\big(M_0(q)\ddot q + C\dot q + \nabla V - \tilde F_0 - B_0 u\big)_i,
+
+  with every *other* term (subscript 0) at its current value, evaluated at the midpoint
+  of each transition with :math:`\ddot q = (\dot q' - \dot q)/\Delta t` (second order in
+  :math:`\Delta t`); every learnable gear, armature and friction coefficient of the model
+  joins that fit, and the results are clamped to stay physical (positive :math:`a, b, c`,
+  gear sign kept).
+
 Accelerations are estimated from the data as :math:`(\dot q' - \dot q)/\Delta t`. Scaling an
 input or a coordinate of the data by a constant then leaves the normalised problem, and so
 the training, unchanged (tested: ``u`` logged ×1 and ×500 train to the same predictions).
@@ -33,17 +53,22 @@ from dataclasses import dataclass
 
 import torch
 
+from .angles import wrap_state
 from .components import (
+    ArmatureMassMatrix,
     CholeskyMassMatrixNet,
     DissipationNet,
     ForceNet,
     InputMatrixNet,
+    JointArmature,
+    JointFriction,
     PotentialNet,
+    SelectionInputMatrix,
 )
 from .exceptions import DataError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 
-__all__ = ["DataScales", "calibrate", "is_calibrated"]
+__all__ = ["DataScales", "calibrate", "is_calibrated", "fit_physical_terms"]
 
 _log = logging.getLogger(__name__)
 
@@ -52,6 +77,8 @@ _log = logging.getLogger(__name__)
 _REL_FLOOR = 1e-6
 #: samples used to estimate the force scales (all of a smaller data set)
 _MAX_SAMPLES = 8192
+#: start of a PSD mass residual on a known mass matrix, relative to the known diagonal
+_PSD_RESIDUAL_START = 1e-2
 
 
 @dataclass(frozen=True)
@@ -176,11 +203,13 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
         DataError: data of another shape than the model's.
     """
     nets = list(_nets(model))
-    if not nets or (is_calibrated(model) and not overwrite):
-        return None
     nq, nu = model.nq, model.nu
     if dataset.nq != nq or dataset.nu != nu:
         raise DataError(f"data has nq={dataset.nq}, nu={dataset.nu}; the model nq={nq}, nu={nu}")
+    if isinstance(model, StructuredMechanicalModel) and _has_from_data_terms(model):
+        fit_physical_terms(model, dataset)
+    if not nets or (is_calibrated(model) and not overwrite):
+        return None
     periodic = _periodic_mask(nets, nq)
     s = DataScales.from_dataset(dataset, periodic)
     dtype = next((p.dtype for p in model.parameters()), torch.float64)
@@ -206,7 +235,14 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
                 target = 1.0 / torch.sqrt(s.a_scale * ell)
                 m.set_row_scale(m.row_scale.double() * target / d)
     # 2. generalised-force scale of the data under the model's own mass matrix
-    Ma = (model.mass.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1)
+    M0 = model.mass.mass_matrix(q)
+    for m in nets:  # a PSD residual on a known mass matrix starts at 1 % of its diagonal
+        if isinstance(m, CholeskyMassMatrixNet) and m.psd:
+            d = torch.diagonal(m.mass_matrix(q), dim1=-2, dim2=-1).mean(0).double()
+            known = torch.diagonal(M0, dim1=-2, dim2=-1).mean(0).double() - d
+            if bool((known > 0).all()) and bool((d > 0).all()):
+                m.set_row_scale(m.row_scale.double() * (_PSD_RESIDUAL_START * known / d).sqrt())
+    Ma = (M0 @ a.unsqueeze(-1)).squeeze(-1)
     tau = _floored(Ma.double().pow(2).mean(0).sqrt())
     for m in nets:
         if isinstance(m, PotentialNet):
@@ -254,3 +290,106 @@ def _samples(dataset):
         idx = torch.linspace(0, x.shape[0] - 1, _MAX_SAMPLES).long()
         x, u, xn = x[idx], u[idx], xn[idx]
     return x, u, xn
+
+
+def _has_from_data_terms(model) -> bool:
+    return any(getattr(m, "from_data", False) for m in model.modules())
+
+
+def _friction_terms(model):
+    return [m for m in model.modules() if isinstance(m, JointFriction) and m.learnable]
+
+
+@torch.no_grad()
+def fit_physical_terms(model: StructuredMechanicalModel, dataset) -> dict[str, list[float]]:
+    r"""Set the learnable gears, armature and joint-friction coefficients of ``model`` to
+    the linear least-squares fit of the manipulator equation to ``dataset`` (module
+    docstring); every other term stays as it is.
+
+    Returns:
+        the fitted values, ``{"gear": [...], "armature": [...], "viscous": [...],
+        "coulomb": [...]}`` (only the kinds the model learns).
+
+    Raises:
+        DataError: data of another shape than the model's.
+    """
+    nq = model.nq
+    if dataset.nq != nq or dataset.nu != model.nu:
+        raise DataError(f"data has nq={dataset.nq}, nu={dataset.nu}; the model nq={nq}")
+    arms = [
+        m.armature
+        for m in model.modules()
+        if isinstance(m, ArmatureMassMatrix) and m.armature.learnable
+    ]
+    arms += [m for m in model.modules() if isinstance(m, JointArmature) and m.learnable]
+    arm = arms[0] if arms else None
+    gear = model.input if isinstance(model.input, SelectionInputMatrix) else None
+    gear = gear if gear is not None and gear.learnable_gear else None
+    fr = _friction_terms(model)
+    fr = fr[0] if fr else None
+    if arm is None and gear is None and fr is None:
+        return {}
+    x, u, xn = _samples(dataset)
+    dtype = next((p.dtype for p in model.parameters()), torch.float64)
+    x, u, xn = x.to(dtype), u.to(dtype), xn.to(dtype)
+    mask = tuple(dataset.angle_mask)
+    # midpoint of each step (angles of x' unwrapped next to x), acceleration by differences
+    dx = wrap_state(xn - x, mask) if any(mask) else xn - x
+    xm = x + 0.5 * dx
+    q, v = xm[:, :nq], xm[:, nq:]
+    acc = dx[:, nq:] / float(dataset.dt)
+    # residual of the equation with the learnable terms removed: y = M0 a + Cv + ∇V - F0 - B0 u
+    lhs = (model.mass.mass_matrix(q) @ acc.unsqueeze(-1)).squeeze(-1)
+    lhs = lhs + model.mass.coriolis_force(q, v) + model.potential.gradient(q)
+    rhs = model.generalized_force(q, v, u)
+    if arm is not None:
+        lhs = lhs - arm.values().to(dtype) * acc
+    if gear is not None:
+        rhs = rhs - gear.force(q, u)
+    if fr is not None:
+        rhs = rhs - fr.force(q, v)
+    y = -(lhs - rhs).double()
+    cols_of_gear = {}
+    if gear is not None:
+        for j, i in enumerate(gear.actuated):
+            cols_of_gear[i] = j
+    new = {
+        "armature": arm.values().double().clone() if arm is not None else None,
+        "gear": gear.gear.double().clone() if gear is not None else None,
+        "viscous": fr.viscous.double().clone() if fr is not None else None,
+        "coulomb": fr.coulomb.double().clone() if fr is not None else None,
+    }
+    for i in range(nq):
+        cols, names = [], []
+        if arm is not None:
+            cols.append(acc[:, i]), names.append("armature")
+        if fr is not None:
+            cols.append(v[:, i]), names.append("viscous")
+            cols.append(torch.tanh(v[:, i] / fr.smoothing)), names.append("coulomb")
+        if gear is not None and i in cols_of_gear:
+            cols.append(-u[:, cols_of_gear[i]]), names.append("gear")
+        if not cols:
+            continue
+        A = torch.stack(cols, -1).double()
+        scale = A.pow(2).mean(0).sqrt().clamp_min(1e-300)
+        sol = torch.linalg.lstsq(A / scale, y[:, i : i + 1]).solution.squeeze(-1) / scale
+        for name, val in zip(names, sol.tolist(), strict=True):
+            k = cols_of_gear[i] if name == "gear" else i
+            cur = new[name]
+            if name == "gear":
+                if val * float(cur[k]) > 0:  # keep the sign of the declared gear
+                    cur[k] = val
+            else:
+                cur[k] = max(val, 0.0)
+    if arm is not None:
+        arm.set_values(new["armature"])
+    if gear is not None:
+        gear.set_gear(new["gear"])
+    if fr is not None:
+        fr.set_coefficients(new["viscous"], new["coulomb"])
+    for m in model.modules():
+        if hasattr(m, "from_data"):
+            m.from_data = False
+    out = {k: v.tolist() for k, v in new.items() if v is not None}
+    _log.info("physical terms fitted to the data by least squares: %s", out)
+    return out

@@ -17,20 +17,21 @@ from __future__ import annotations
 import importlib.metadata
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from . import protocol
 from .components import JointFriction, PinocchioMassMatrix, PinocchioPotential, SelectionInputMatrix
-from .exceptions import UnknownNameError, URDFError
+from .exceptions import ShapeError, UnknownNameError, URDFError
 from .integrators import make_integrator
 from .models import StructuredMechanicalModel
 from .pinocchio import PinocchioRobot
-from .urdf_tools import read_actuated_joints, validate_urdf
+from .urdf_tools import read_transmissions, validate_urdf
 
 __all__ = [
     "System",
@@ -103,7 +104,14 @@ class System:
         robot: the :class:`~hybridsmm.pinocchio.PinocchioRobot`.
         actuated_joints: names of the actuated joints (one input each).
         x_start, x_goal: ``(2 nq,)`` start and goal states of the swing-up task.
-        u_limit: input magnitude limit used when evaluating controllers [N or N·m].
+        u_limit: input magnitude limit used when evaluating controllers, in the units of
+            ``u`` (actuator units when ``gear`` is not 1).
+        gear: ``(nu,)`` gear ratio :math:`G_j` of each actuator (joint torque
+            :math:`\\tau = G u`), from the URDF's ``<mechanicalReduction>`` or given
+            explicitly; ``None`` means 1 (direct drive).
+
+    The robot's armature (:attr:`armature`, Pinocchio's ``model.armature``) is part of the
+    true mass matrix.
     """
 
     name: str
@@ -114,6 +122,7 @@ class System:
     x_start: torch.Tensor
     x_goal: torch.Tensor
     u_limit: float = protocol.U_LIMIT
+    gear: tuple[float, ...] | None = None
     _models: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -151,13 +160,31 @@ class System:
         """Whether the URDF declares joint damping or Coulomb friction."""
         return bool((self.robot.damping > 0).any() or (self.robot.coulomb_friction > 0).any())
 
-    def selection_matrix(self) -> SelectionInputMatrix:
-        """The fixed input matrix ``B`` selecting the actuated joints."""
-        return SelectionInputMatrix(self.nq, self.actuated_indices, self.actuated_joints)
+    @property
+    def gear_ratios(self) -> tuple[float, ...]:
+        """Gear ratio of each actuator, ``(nu,)`` (1 where none is declared)."""
+        return tuple(self.gear) if self.gear is not None else (1.0,) * self.nu
+
+    @property
+    def armature(self) -> np.ndarray:
+        """Joint armature (reflected rotor inertia) of the true plant, ``(nq,)``."""
+        return self.robot.armature
+
+    def selection_matrix(self, learnable_gear: bool = False) -> SelectionInputMatrix:
+        """The input matrix :math:`B = S\\,\\mathrm{diag}(G)`: actuator ``j`` drives its joint
+        through the gear :math:`G_j` (fixed, or learnable starting at the system's gear)."""
+        return SelectionInputMatrix(
+            self.nq,
+            self.actuated_indices,
+            self.actuated_joints,
+            gear=self.gear_ratios,
+            learnable_gear=learnable_gear,
+        )
 
     @cached_property
     def true_model(self) -> StructuredMechanicalModel:
-        r"""True continuous dynamics: Pinocchio :math:`M, C, V`, selection :math:`B`, and the
+        r"""True continuous dynamics: Pinocchio :math:`M, C, V` (with the robot's armature),
+        the geared selection :math:`B = S\\,\\mathrm{diag}(G)`, and the
         URDF's joint friction :math:`\tilde F = -b\dot q - c\tanh(\dot q/0.01)` (fixed).
 
         Uses the fused ABA path. Differentiable through Pinocchio's analytic derivatives.
@@ -176,22 +203,62 @@ class System:
         """True :math:`\\dot x = f(x, u)`, ``(..., 2 nq), (..., nu) -> (..., 2 nq)``."""
         return self.true_model.state_derivative(x, u)
 
-    def discrete(self, dt: float = 0.05, integrator: str = "rk4"):
-        """True discrete dynamics (default RK4, dt = 0.05 s as in the paper)."""
-        return make_integrator(integrator, self.true_model, dt)
+    def discrete(self, dt: float = 0.05, integrator: str = "rk4", substeps: int = 1):
+        """True discrete dynamics (default RK4, dt = 0.05 s as in the paper), with
+        ``substeps`` sub-steps per step."""
+        return make_integrator(integrator, self.true_model, dt, substeps)
 
 
-def _make(name, variant, path, actuated, x_start, x_goal, u_limit) -> System:
+def _gears(path, actuated, declared, gear) -> tuple[float, ...] | None:
+    """Gear ratio per actuated joint: explicit (sequence or ``{joint: ratio}``), else the
+    URDF's ``<mechanicalReduction>`` (1 for joints without one); None when all are 1."""
+    if gear is None:
+        table = dict(declared or [])
+        g = [float(table.get(n, 1.0)) for n in actuated]
+        if any(r != 1.0 for r in g):
+            _log.info(
+                "%s: gear ratios from <mechanicalReduction>: %s",
+                path,
+                dict(zip(actuated, g, strict=False)),
+            )
+    elif isinstance(gear, Mapping):
+        unknown = [n for n in gear if n not in actuated]
+        if unknown:
+            raise UnknownNameError(
+                f"gear given for joints {unknown} that are not actuated; actuated: {list(actuated)}"
+            )
+        g = [float(gear.get(n, 1.0)) for n in actuated]
+    else:
+        g = [float(r) for r in np.atleast_1d(np.asarray(gear, dtype=float))]
+        if len(g) == 1 and len(actuated) > 1:
+            g = g * len(actuated)
+        if len(g) != len(actuated):
+            raise ShapeError(
+                f"gear has {len(g)} ratios for {len(actuated)} actuated joints {list(actuated)}"
+            )
+    bad = [r for r in g if not (np.isfinite(r) and r != 0)]
+    if bad:
+        raise ShapeError(f"gear ratios must be finite and non-zero, got {g}")
+    return None if all(r == 1.0 for r in g) else tuple(g)
+
+
+def _make(
+    name, variant, path, actuated, x_start, x_goal, u_limit, gear=None, armature=None
+) -> System:
     validate_urdf(path)
     robot = PinocchioRobot.from_urdf(path)
+    declared = read_transmissions(path)
     if actuated is None:
-        actuated = read_actuated_joints(path)
+        actuated = [n for n, _ in declared] if declared is not None else None
         if actuated is None:
             actuated = list(robot.joint_names)
             _log.info("%s has no <transmission>: treating every joint as actuated", path)
     actuated = tuple(actuated)
     for n in actuated:
         robot.joint_index(n)  # raises UnknownNameError listing the joints
+    gears = _gears(path, actuated, declared, gear)
+    if armature is not None:
+        robot = robot.with_armature(np.broadcast_to(np.asarray(armature, float), (robot.nq,)))
     nx = 2 * robot.nq
     xs = (
         torch.zeros(nx, dtype=torch.float64)
@@ -206,10 +273,16 @@ def _make(name, variant, path, actuated, x_start, x_goal, u_limit) -> System:
     for label, x in (("x_start", xs), ("x_goal", xg)):
         if x.shape != (nx,):
             raise URDFError(f"{label} must have shape ({nx},) for {name}, got {tuple(x.shape)}")
-    return System(name, variant, Path(path), robot, actuated, xs, xg, float(u_limit))
+    return System(name, variant, Path(path), robot, actuated, xs, xg, float(u_limit), gears)
 
 
-def load(name: str, variant: str = "paper", actuated: Sequence[str] | None = None) -> System:
+def load(
+    name: str,
+    variant: str = "paper",
+    actuated: Sequence[str] | None = None,
+    gear: Sequence[float] | Mapping[str, float] | None = None,
+    armature: float | Sequence[float] | None = None,
+) -> System:
     """Load a bundled system (``cartpole``, ``acrobot``, ``furuta``, ``double_cartpole``),
     a robot of example-robot-data (``double_pendulum``, ``ur5``, ``panda``), or any URDF path.
 
@@ -218,6 +291,10 @@ def load(name: str, variant: str = "paper", actuated: Sequence[str] | None = Non
         variant: ``"paper"`` (frictionless, the paper's systems) or ``"friction"``
             (joint friction a URDF-based prior model does not know); bundled systems only.
         actuated: actuated joint names; default: the URDF's transmissions, else all joints.
+        gear: gear ratio per actuated joint (a sequence, one number for all, or
+            ``{joint: ratio}``); default: the URDF's ``<mechanicalReduction>``, else 1.
+        armature: joint armature of the true plant [kg·m² or kg], one number or ``(nq,)``
+            (a URDF has no field for it; default 0).
 
     Raises:
         UnknownNameError: unknown system or variant (lists the valid ones), or an actuated
@@ -226,14 +303,15 @@ def load(name: str, variant: str = "paper", actuated: Sequence[str] | None = Non
     """
     if name in SYSTEMS:
         task = protocol.SWINGUP_TASKS[name]
+        path = urdf_path(name, variant)
         return _make(
-            name, variant, urdf_path(name, variant), actuated, task.start, task.goal, task.u_limit
+            name, variant, path, actuated, task.start, task.goal, task.u_limit, gear, armature
         )
     if name in _ERD:
         path = example_robot_urdf(_ERD[name])
-        return _make(name, "urdf", path, actuated, None, None, protocol.U_LIMIT)
+        return _make(name, "urdf", path, actuated, None, None, protocol.U_LIMIT, gear, armature)
     if name.endswith(".urdf") or os.path.sep in name:
-        return from_urdf(name, actuated=actuated)
+        return from_urdf(name, actuated=actuated, gear=gear, armature=armature)
     raise UnknownNameError(
         f"unknown system {name!r}; bundled systems: {list(SYSTEMS)}, example-robot-data: "
         f"{list(_ERD)}, or pass a path to a .urdf file"
@@ -246,6 +324,9 @@ def from_urdf(
     x_start=None,
     x_goal=None,
     u_limit: float = protocol.U_LIMIT,
+    gear: Sequence[float] | Mapping[str, float] | None = None,
+    armature: float | Sequence[float] | None = None,
+    name: str | None = None,
 ) -> System:
     """A :class:`System` from any URDF (validated with yourdfpy before Pinocchio reads it).
 
@@ -254,6 +335,10 @@ def from_urdf(
         actuated: actuated joints; default: from ``<transmission>``, else all joints.
         x_start, x_goal: optional ``(2 nq,)`` task states (default zeros).
         u_limit: input limit for evaluation [N or N·m] (default
-            :data:`hybridsmm.protocol.U_LIMIT`).
+            :data:`hybridsmm.protocol.U_LIMIT`), in the units of ``u``.
+        gear, armature: as in :func:`load`.
+        name: the system's name (default: the file stem); datasets made for this system
+            carry it.
     """
-    return _make(Path(path).stem, "urdf", os.fspath(path), actuated, x_start, x_goal, u_limit)
+    stem = Path(path).stem if name is None else str(name)
+    return _make(stem, "urdf", os.fspath(path), actuated, x_start, x_goal, u_limit, gear, armature)

@@ -3,8 +3,9 @@
 * :func:`validate_urdf` parses a file and checks that it is physically meaningful
   (positive masses, symmetric positive-definite inertias obeying the triangle
   inequality, known joint references).
-* :func:`read_actuated_joints` reads the actuated joints from ``<transmission>`` elements
-  (yourdfpy 0.0.60 does not parse transmissions, so the XML is read directly).
+* :func:`read_transmissions` reads the actuated joints and their gear ratios
+  (``<mechanicalReduction>``) from ``<transmission>`` elements, :func:`read_actuated_joints`
+  just the joints (yourdfpy 0.0.60 does not parse transmissions, so the XML is read directly).
 * :func:`perturb_urdf` writes a copy with scaled link masses/inertias (a wrong prior).
 """
 
@@ -22,7 +23,13 @@ import yourdfpy
 from .exceptions import UnknownNameError, URDFError
 from .io import atomic_write
 
-__all__ = ["validate_urdf", "read_actuated_joints", "movable_joints", "perturb_urdf"]
+__all__ = [
+    "validate_urdf",
+    "read_transmissions",
+    "read_actuated_joints",
+    "movable_joints",
+    "perturb_urdf",
+]
 
 _log = logging.getLogger(__name__)
 
@@ -102,6 +109,56 @@ def movable_joints(path: str | os.PathLike) -> list[str]:
     return [j.name for j in _load(path).robot.joints if j.type in _MOVABLE]
 
 
+def read_transmissions(path: str | os.PathLike) -> list[tuple[str, float]] | None:
+    """Actuated joints and gear ratios of the file's ``<transmission>`` elements, in order.
+
+    The ratio is the transmission's ``<mechanicalReduction>`` :math:`G` (joint torque
+    :math:`\tau = G u` for an actuator effort ``u``), read from its ``<actuator>`` (ROS
+    format) or from the transmission itself (the older format); 1 when absent.
+
+    Returns:
+        ``[(joint_name, reduction), ...]``, or None if the file has no transmission.
+
+    Raises:
+        URDFError: a transmission names a joint the file does not have, a joint appears in
+            two transmissions, or a reduction is not a finite non-zero number.
+    """
+    path = os.fspath(path)
+    _load(path)
+    root = ET.parse(path).getroot()
+    out: list[tuple[str, float]] = []
+    for tr in root.iter("transmission"):
+        el = tr.find("actuator/mechanicalReduction")
+        if el is None:
+            el = tr.find("mechanicalReduction")
+        text = (el.text or "").strip() if el is not None else "1"
+        try:
+            ratio = float(text)
+        except ValueError:
+            ratio = float("nan")
+        if not (np.isfinite(ratio) and ratio != 0):
+            raise URDFError(
+                f"transmission {tr.get('name')!r} in {path} has <mechanicalReduction> "
+                f"{text!r}; it must be a finite non-zero number (the gear ratio)"
+            )
+        for j in tr.findall("joint"):
+            out.append((j.get("name") or (j.text or "").strip(), ratio))
+    if not out:
+        return None
+    movable = movable_joints(path)
+    seen = set()
+    for n, _ in out:
+        if n not in movable:
+            raise URDFError(
+                f"transmission in {path} names joint {n!r}, which is not a movable joint; "
+                f"movable joints: {movable}"
+            )
+        if n in seen:
+            raise URDFError(f"joint {n!r} appears in two transmissions in {path}")
+        seen.add(n)
+    return out
+
+
 def read_actuated_joints(path: str | os.PathLike) -> list[str] | None:
     """Actuated joints named by the file's ``<transmission>`` elements, in order.
 
@@ -109,25 +166,10 @@ def read_actuated_joints(path: str | os.PathLike) -> list[str] | None:
         the joint names, or None if the file has no transmission.
 
     Raises:
-        URDFError: if a transmission names a joint the file does not have.
+        URDFError: as :func:`read_transmissions`.
     """
-    path = os.fspath(path)
-    _load(path)
-    root = ET.parse(path).getroot()
-    names = []
-    for tr in root.iter("transmission"):
-        for j in tr.findall("joint"):
-            names.append(j.get("name") or (j.text or "").strip())
-    if not names:
-        return None
-    movable = movable_joints(path)
-    for n in names:
-        if n not in movable:
-            raise URDFError(
-                f"transmission in {path} names joint {n!r}, which is not a movable joint; "
-                f"movable joints: {movable}"
-            )
-    return names
+    tr = read_transmissions(path)
+    return None if tr is None else [n for n, _ in tr]
 
 
 def perturb_urdf(

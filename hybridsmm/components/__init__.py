@@ -22,7 +22,13 @@ from .mass_matrix import (
     PinocchioMassMatrix,
     coriolis_force_autograd,
 )
-from .physical import InertialParameters, PhysicalMassMatrix, PhysicalPotential
+from .physical import (
+    ArmatureMassMatrix,
+    InertialParameters,
+    JointArmature,
+    PhysicalMassMatrix,
+    PhysicalPotential,
+)
 from .potential import PinocchioPotential, Potential, PotentialNet, PotentialSum, ZeroPotential
 
 __all__ = [
@@ -55,6 +61,8 @@ __all__ = [
     "ForceNet",
     "ControlAffineForce",
     "InertialParameters",
+    "JointArmature",
+    "ArmatureMassMatrix",
     "PhysicalMassMatrix",
     "PhysicalPotential",
 ]

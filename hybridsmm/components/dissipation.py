@@ -123,6 +123,22 @@ class JointFriction(Dissipation):
         """Coefficients from the URDF's ``<dynamics damping=… friction=…>`` via Pinocchio."""
         return cls(robot.damping, robot.coulomb_friction, smoothing, learnable)
 
+    def set_coefficients(self, viscous, coulomb) -> None:
+        """Set learnable coefficients (e.g. a data-driven start); clamped to stay >= 0.
+
+        Raises:
+            ShapeError: fixed coefficients, or values of the wrong shape.
+        """
+        if not self.learnable:
+            raise ShapeError("these friction coefficients are fixed; build with learnable=True")
+        b = torch.as_tensor(viscous, dtype=torch.float64).reshape(-1)
+        c = torch.as_tensor(coulomb, dtype=torch.float64).reshape(-1)
+        if b.shape != (self.nq,) or c.shape != (self.nq,):
+            raise ShapeError(f"need {self.nq} viscous and coulomb coefficients")
+        with torch.no_grad():
+            self.raw_viscous.copy_(_inv_softplus(b).to(self.raw_viscous.dtype))
+            self.raw_coulomb.copy_(_inv_softplus(c).to(self.raw_coulomb.dtype))
+
     @property
     def viscous(self) -> torch.Tensor:
         """:math:`b`, ``(nq,)``."""

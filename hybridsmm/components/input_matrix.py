@@ -93,34 +93,99 @@ class ConstantInputMatrix(InputMatrix):
         else:
             self.register_buffer("B", B.clone())
 
+    def matrix(self) -> torch.Tensor:
+        """The constant ``B``, ``(nq, nu)`` (differentiable w.r.t. its parameters)."""
+        return self.B
+
     def input_matrix(self, q: torch.Tensor) -> torch.Tensor:
-        return self.B.to(q.dtype).expand(*q.shape[:-1], self.nq, self.nu)
+        return self.matrix().to(q.dtype).expand(*q.shape[:-1], self.nq, self.nu)
 
     def force(self, q: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        return u @ self.B.to(u.dtype).T
+        return u @ self.matrix().to(u.dtype).T
 
 
 class SelectionInputMatrix(ConstantInputMatrix):
-    """Fixed selection matrix: actuator ``j`` drives coordinate ``actuated[j]`` directly.
+    r"""Actuator ``j`` drives coordinate ``actuated[j]`` through a gear of ratio :math:`G_j`:
+
+    .. math::  B_{ij} = G_j\,[i = \text{actuated}_j], \qquad \tau_{\text{actuated}_j} = G_j u_j,
+
+    i.e. :math:`B = S\,\mathrm{diag}(G)` with the 0/1 selection :math:`S`. With ``u`` in
+    actuator units (a motor torque [N·m] or a normalised command) and a transmission of
+    mechanical reduction :math:`G` (URDF ``<mechanicalReduction>``), the joint torque is
+    :math:`G u`. A learnable gear keeps its sign and stays non-zero (:math:`G_j = \sigma_j
+    e^{\theta_j}`).
 
     Args:
         nq: number of coordinates.
         actuated: coordinate index of each actuator, e.g. ``[0]`` for a cart-pole.
         joint_names: optional names (for display and for controllers).
+        gear: ``(nu,)`` non-zero ratios :math:`G` (default 1: a direct drive).
+        learnable_gear: learn :math:`G` from data (initialised at ``gear``).
+
+    Raises:
+        ShapeError: an index outside ``0..nq-1``, repeated indices, or a zero/non-finite
+            gear or one of the wrong length.
     """
 
-    def __init__(self, nq: int, actuated: Sequence[int], joint_names: Sequence[str] | None = None):
+    def __init__(
+        self,
+        nq: int,
+        actuated: Sequence[int],
+        joint_names: Sequence[str] | None = None,
+        gear: Sequence[float] | None = None,
+        learnable_gear: bool = False,
+    ):
         actuated = [int(i) for i in actuated]
         for i in actuated:
             if not 0 <= i < nq:
                 raise ShapeError(f"actuated coordinate {i} is outside 0..{nq - 1}")
         if len(set(actuated)) != len(actuated):
             raise ShapeError(f"actuated coordinates repeat: {actuated}")
-        B = torch.zeros(nq, len(actuated))
-        B[actuated, range(len(actuated))] = 1.0
-        super().__init__(B)
+        g = torch.ones(len(actuated), dtype=torch.float64)
+        if gear is not None:
+            g = torch.as_tensor(gear, dtype=torch.float64).reshape(-1)
+            if g.shape != (len(actuated),) or not bool((torch.isfinite(g) & (g != 0)).all()):
+                raise ShapeError(
+                    f"gear must be {len(actuated)} finite non-zero ratios (one per actuator), "
+                    f"got {g.tolist()}"
+                )
+        S = torch.zeros(nq, len(actuated), dtype=torch.float64)
+        S[actuated, range(len(actuated))] = 1.0
+        super().__init__(S * g)
         self.actuated = tuple(actuated)
         self.joint_names = tuple(joint_names) if joint_names is not None else None
+        self.learnable_gear = bool(learnable_gear)
+        if self.learnable_gear:  # B is S diag(sign e^θ); drop the fixed buffer
+            del self.B
+            self.register_buffer("selection", S)
+            self.register_buffer("gear_sign", torch.sign(g))
+            self.log_gear = nn.Parameter(g.abs().log())
+
+    @property
+    def gear(self) -> torch.Tensor:
+        """Gear ratios :math:`G`, ``(nu,)``."""
+        if self.learnable_gear:
+            return self.gear_sign * self.log_gear.exp()
+        return self.B.sum(0)
+
+    def set_gear(self, gear) -> None:
+        """Set a learnable gear's current value (e.g. a data-driven initial guess).
+
+        Raises:
+            ShapeError: a fixed gear, or values that change the sign or are zero.
+        """
+        g = torch.as_tensor(gear, dtype=torch.float64).reshape(-1)
+        if not self.learnable_gear:
+            raise ShapeError("this input matrix has a fixed gear; build it with learnable_gear")
+        if g.shape != self.gear_sign.shape or not bool((torch.sign(g) == self.gear_sign).all()):
+            raise ShapeError(f"gear {g.tolist()} must keep the signs {self.gear_sign.tolist()}")
+        with torch.no_grad():
+            self.log_gear.copy_(g.abs().log().to(self.log_gear.dtype))
+
+    def matrix(self) -> torch.Tensor:
+        if self.learnable_gear:
+            return self.selection * self.gear.unsqueeze(0)
+        return self.B
 
 
 class InputMatrixSum(TermSum, InputMatrix):

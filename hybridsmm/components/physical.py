@@ -49,13 +49,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from ..exceptions import UnknownNameError, URDFError
+from ..exceptions import ShapeError, UnknownNameError, URDFError
 from ..pinocchio import PinocchioRobot
 from .mass_matrix import PinocchioMassMatrix
 from .potential import PinocchioPotential
 
 __all__ = [
     "InertialParameters",
+    "JointArmature",
+    "ArmatureMassMatrix",
     "PhysicalMassMatrix",
     "PhysicalPotential",
     "PARAMETERIZATIONS",
@@ -239,3 +241,90 @@ class PhysicalPotential(PinocchioPotential):
     def __init__(self, parameters: InertialParameters):
         super().__init__(parameters.robot)
         self.inertial = parameters
+
+
+class JointArmature(nn.Module):
+    r"""Joint armature :math:`a \ge 0` ``(nq,)``: a motor's rotor inertia reflected through
+    its gear, :math:`a_i = G_i^2 J_{r,i}` [kg·m² (kg for prismatic joints)], the term a URDF
+    has no field for. It adds to the diagonal of the mass matrix,
+    :math:`M(q) = M_{\text{links}}(q) + \mathrm{diag}(a)`.
+
+    Known (a buffer) or learnable, :math:`a_i = e^{\theta_i} > 0` (a positive term whose
+    log moves at the optimiser's rate, so it can grow by orders of magnitude where a
+    softplus residual near zero cannot). A learnable armature built without values has
+    ``from_data = True``: :func:`hybridsmm.scaling.calibrate` then sets its start from the
+    training data by least squares.
+
+    Args:
+        nq: number of joints.
+        values: ``(nq,)`` known values or the learnable start (default: from the data).
+        learnable: learn :math:`a` (joints whose start is 0 start at a small positive value).
+
+    Raises:
+        ShapeError: not ``nq`` finite non-negative values.
+    """
+
+    def __init__(self, nq: int, values: Sequence[float] | None = None, learnable: bool = False):
+        super().__init__()
+        self.nq = int(nq)
+        self.from_data = values is None and learnable
+        a = torch.zeros(self.nq, dtype=torch.float64)
+        if values is not None:
+            a = torch.as_tensor(np.asarray(values, dtype=float), dtype=torch.float64).reshape(-1)
+            if a.numel() == 1:
+                a = a.expand(self.nq).clone()
+        if a.shape != (self.nq,) or not bool((torch.isfinite(a) & (a >= 0)).all()):
+            raise ShapeError(
+                f"armature must be {self.nq} finite non-negative values, got {a.tolist()}"
+            )
+        self.learnable = bool(learnable)
+        if self.learnable:
+            floor = max(float(a.max()), 1.0) * 1e-6
+            self.log_armature = nn.Parameter(a.clamp_min(floor).log())
+        else:
+            self.register_buffer("_armature", a.clone())
+
+    def values(self) -> torch.Tensor:
+        """Current :math:`a`, ``(nq,)`` (differentiable w.r.t. the parameters)."""
+        return self.log_armature.exp() if self.learnable else self._armature
+
+    def set_values(self, values) -> None:
+        """Set a learnable armature's current value (clamped to be positive)."""
+        if not self.learnable:
+            raise ShapeError("this armature is fixed; build it with learnable=True")
+        a = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
+        if a.shape != (self.nq,) or not bool(torch.isfinite(a).all()):
+            raise ShapeError(f"armature must be {self.nq} finite values, got {a.tolist()}")
+        floor = max(float(a.abs().max()), 1.0) * 1e-6
+        with torch.no_grad():
+            self.log_armature.copy_(a.clamp_min(floor).log().to(self.log_armature.dtype))
+        self.from_data = False
+
+    def forward(self) -> torch.Tensor:
+        return self.values()
+
+
+class ArmatureMassMatrix(PinocchioMassMatrix):
+    r""":math:`M(q) = M_{\text{links}}(q) + \mathrm{diag}(a)` from a URDF plus a
+    :class:`JointArmature`, through Pinocchio's ``model.armature`` (CRBA and ABA add it), so
+    a model with a Pinocchio potential on :attr:`robot` keeps the fused ABA path;
+    :math:`C(q,\dot q)\dot q` is the links' (the armature is constant). Differentiable
+    w.r.t. a learnable armature (:math:`\partial\ddot q/\partial a = -M^{-1}
+    \mathrm{diag}(\ddot q)`).
+
+    Args:
+        robot: the URDF's :class:`~hybridsmm.pinocchio.PinocchioRobot` (its own armature,
+            if any, is replaced; its model is never modified).
+        armature: the :class:`JointArmature`.
+
+    Attributes:
+        robot: a private robot copy whose dynamics include the armature; build the
+            potential on it (``PinocchioPotential(mass.robot)``) for the fused path.
+    """
+
+    def __init__(self, robot: PinocchioRobot, armature: JointArmature):
+        if armature.nq != robot.nq:
+            raise ShapeError(f"armature has nq={armature.nq}, the robot nq={robot.nq}")
+        source = armature.values if armature.learnable else armature.values().numpy()
+        super().__init__(robot.with_armature(source))
+        self.armature = armature

@@ -104,6 +104,7 @@ def evaluate_policy(
     goal_tol: float = 0.1,
     x_goal=None,
     name: str | None = None,
+    substeps: int = 1,
 ) -> RolloutResult:
     """Roll a policy out on the true system (RK4, ZOH) and score it.
 
@@ -119,6 +120,7 @@ def evaluate_policy(
         goal_tol: radius for :attr:`RolloutResult.time_to_goal`.
         x_goal: goal (default ``system.x_goal``).
         name: label of the policy in the result.
+        substeps: RK4 sub-steps of the plant per control period ``dt``.
     """
     x0 = (system.x_start if x0 is None else torch.as_tensor(x0)).to(torch.float64)
     xg = (system.x_goal if x_goal is None else torch.as_tensor(x_goal)).to(torch.float64)
@@ -128,7 +130,7 @@ def evaluate_policy(
         )
     if u_limit == "system":
         u_limit = system.u_limit
-    integ = RK4(plant if plant is not None else system.true_model, dt)
+    integ = RK4(plant if plant is not None else system.true_model, dt, substeps=substeps)
     if hasattr(policy, "reset"):
         policy.reset()
     rec = _Recorder(policy)

@@ -53,8 +53,8 @@ def _as_system(system: System | str, variant: str) -> System:
     return system if isinstance(system, System) else load_system(system, variant=variant)
 
 
-def _true_step(system: System, x: torch.Tensor, u: torch.Tensor, dt: float, integrator: str):
-    step = system.discrete(dt, integrator)
+def _true_step(system: System, x, u, dt: float, integrator: str, substeps: int = 1):
+    step = system.discrete(dt, integrator, substeps)
     with torch.no_grad():  # no derivatives: the Pinocchio bridge runs its plain kernels
         return step.step_unchecked(x, u)
 
@@ -75,6 +75,7 @@ def sample_transitions(
     u_clip: float = U_CLIP,
     variant: str = "paper",
     integrator: str = "rk4",
+    substeps: int = 1,
     _stream: int = _TRAIN,
 ) -> TransitionDataset:
     r"""Draw ``n`` transitions with the paper's sampler (module docstring).
@@ -90,6 +91,7 @@ def sample_transitions(
         u_std, u_clip: inputs :math:`\mathrm{clip}(\mathcal N(0, \sigma_u^2), \pm u_{clip})`.
         variant: variant when ``system`` is a name.
         integrator: true-system integrator (``"rk4"`` in the paper).
+        substeps: its sub-steps per step of ``dt`` (1 in the paper).
 
     Returns:
         a float64 :class:`TransitionDataset`.
@@ -113,7 +115,7 @@ def sample_transitions(
     u = torch.from_numpy(
         np.clip(_rng(seed, _stream, 1).normal(0.0, u_std, (n, nu)), -u_clip, u_clip)
     )
-    x_next = _true_step(system, x, u, dt, integrator)
+    x_next = _true_step(system, x, u, dt, integrator, substeps)
     if std > 0:
         x = x + _noise(_rng(seed, _stream, 2), (n, nx), std)
         x_next = x_next + _noise(_rng(seed, _stream, 3), (n, nx), std)
@@ -128,6 +130,7 @@ def sample_transitions(
         "u_clip": float(u_clip),
         "noise_std": std,
         "integrator": integrator,
+        "substeps": int(substeps),
     }
     _log.debug("sampled %d transitions of %s (seed %d, noise %g)", n, system.name, seed, std)
     return TransitionDataset(x, u, x_next, dt, system.name, system.angle_mask, meta)
@@ -171,6 +174,7 @@ def sample_trajectories(
     noise_std: float = 0.0,
     variant: str = "paper",
     integrator: str = "rk4",
+    substeps: int = 1,
 ) -> TrajectoryDataset:
     r"""Roll out the true system from random (or given) states under random (or given) inputs.
 
@@ -188,6 +192,7 @@ def sample_trajectories(
         noise_std: σ of iid measurement noise added to every stored state.
         variant: variant when ``system`` is a name.
         integrator: true-system integrator.
+        substeps: its sub-steps per step of ``dt``.
 
     Raises:
         DataError: bad sizes, or shapes of ``controls`` / ``x0`` that do not fit.
@@ -217,7 +222,9 @@ def sample_trajectories(
             f"or ({steps}, {nu})"
         )
     with torch.no_grad():
-        xs, _ = rollout(system.discrete(dt, integrator), x0, controls=controls.transpose(0, 1))
+        xs, _ = rollout(
+            system.discrete(dt, integrator, substeps), x0, controls=controls.transpose(0, 1)
+        )
     xs = xs.transpose(0, 1).contiguous()
     if noise_std > 0:
         xs = xs + _noise(_rng(seed, _TRAJ, 2), tuple(xs.shape), noise_std)
@@ -230,6 +237,7 @@ def sample_trajectories(
         "u_clip": float(u_clip),
         "noise_std": float(noise_std),
         "integrator": integrator,
+        "substeps": int(substeps),
     }
     return TrajectoryDataset(xs, controls.contiguous(), dt, system.name, system.angle_mask, meta)
 

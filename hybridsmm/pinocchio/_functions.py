@@ -106,34 +106,55 @@ def _forward(ctx, robot, kernel, inputs, pi, pi_jacobian) -> torch.Tensor:
 
 
 class ABA(torch.autograd.Function):
-    r""":math:`\ddot q = \mathrm{ABA}(q, \dot q, \tau; \pi) = M^{-1}(\tau - C\dot q - g)`."""
+    r""":math:`\ddot q = \mathrm{ABA}(q, \dot q, \tau; \pi, a) = M^{-1}(\tau - C\dot q - g)`,
+    with :math:`M = M_{\text{links}}(q; \pi) + \mathrm{diag}(a)` (``a``: the armature, or
+    ``None`` for the model's own)."""
 
     @staticmethod
-    def forward(ctx, robot, q, v, tau, pi):
-        def pi_jacobian(args, a, jacs):  # −M⁻¹ Y(q, q̇, q̈), M⁻¹ = ∂q̈/∂τ
-            return -jacs[2] @ robot._np_regressors(args[0], args[1], a)
-
-        return _forward(ctx, robot, robot._np_aba, (q, v, tau), pi, pi_jacobian)
+    def forward(ctx, robot, q, v, tau, pi, arm=None):
+        robot._sync(pi, arm)
+        n = robot.nq
+        args = [_to_numpy(t, n) for t in (q, v, tau)]
+        need = ctx.needs_input_grad[1:]
+        ctx.jacobians = ()
+        if not any(need):
+            return _back(robot._np_aba(*args, derivatives=False), q, q.shape)
+        a, dq, dv, minv = robot._np_aba(*args, derivatives=True)
+        jpi = jarm = None
+        if need[3]:  # −M⁻¹ Y(q, q̇, q̈), M⁻¹ = ∂q̈/∂τ
+            jpi = _Jacobian(-minv @ robot._np_regressors(args[0], args[1], a), pi, shared=True)
+        if len(need) > 4 and need[4]:  # −M⁻¹ diag(q̈)
+            jarm = _Jacobian(-minv * a[:, None, :], arm, shared=True)
+        ctx.jacobians = (
+            *(
+                _Jacobian(J, t) if nd else None
+                for J, t, nd in zip((dq, dv, minv), (q, v, tau), need, strict=False)
+            ),
+            jpi,
+            jarm,
+        )
+        return _back(a, q, q.shape)
 
     # Jacobians (per sample): ∂q̈/∂q and ∂q̈/∂q̇ from computeABADerivatives, ∂q̈/∂τ = M⁻¹.
-    # π: at fixed (q, q̇, τ), τ = ID(q, q̇, q̈; π) = Y(q, q̇, q̈) π; differentiating,
-    # 0 = M dq̈ + Y dπ, so ∂q̈/∂π = −M⁻¹ Y(q, q̇, q̈). Backward: q̄ = (∂q̈/∂q)ᵀ ȳ, ...,
-    # π̄ = Σ_k (−M⁻¹Y)_kᵀ ȳ_k.
+    # π: at fixed (q, q̇, τ), τ = ID(q, q̇, q̈; π) = Y(q, q̇, q̈) π + diag(a) q̈; differentiating,
+    # 0 = M dq̈ + Y dπ, so ∂q̈/∂π = −M⁻¹ Y(q, q̇, q̈). Armature: 0 = M dq̈ + e_i q̈_i da_i, so
+    # ∂q̈/∂a_i = −M⁻¹ e_i q̈_i, i.e. ∂q̈/∂a = −M⁻¹ diag(q̈). Backward: q̄ = (∂q̈/∂q)ᵀ ȳ, ...,
+    # π̄ = Σ_k (−M⁻¹Y)_kᵀ ȳ_k, ā = Σ_k (−M⁻¹ diag(q̈))_kᵀ ȳ_k.
     @staticmethod
     def backward(ctx, grad):
         return _backward("ABA", ctx, grad)
 
 
 class CRBA(torch.autograd.Function):
-    r""":math:`M(q; \pi)` (CRBA), ``(..., n, n)``."""
+    r""":math:`M(q; \pi, a) = M_{\text{links}}(q; \pi) + \mathrm{diag}(a)` (CRBA), ``(..., n, n)``."""
 
     @staticmethod
-    def forward(ctx, robot, q, pi):
+    def forward(ctx, robot, q, pi, arm=None):
         n = robot.nq
-        robot._sync(pi)
+        robot._sync(pi, arm)
         qn = _to_numpy(q, n)
         need = ctx.needs_input_grad
-        jq = jpi = None
+        jq = jpi = jarm = None
         if need[1]:
             jq = _Jacobian(robot._np_crba_jacobian(qn).reshape(-1, n * n, n), q)
         if need[2]:
@@ -145,15 +166,19 @@ class CRBA(torch.autograd.Function):
                 e[:, j] = 1.0
                 cols.append(robot._np_regressors(qn, zero, e) - y0)
             jpi = _Jacobian(np.stack(cols, 2).reshape(qn.shape[0], n * n, -1), pi, shared=True)
-        ctx.jacobians = (jq, jpi)
+        if len(need) > 3 and need[3]:  # ∂M_ij/∂a_k = δ_ij δ_ik
+            J = np.zeros((qn.shape[0], n * n, n))
+            J[:, np.arange(n) * (n + 1), np.arange(n)] = 1.0
+            jarm = _Jacobian(J, arm, shared=True)
+        ctx.jacobians = (jq, jpi, jarm)
         return _back(robot._np_crba(qn), q, (*q.shape, n))
 
     # Column j of M is inverse dynamics at zero velocity and unit acceleration e_j, minus
     # gravity: M e_j = ID(q, 0, e_j) − g(q). So ∂M_ij/∂q_k = ∂ID(q, 0, e_j)_i/∂q_k −
-    # ∂g_i/∂q_k (computeRNEADerivatives, computeGeneralizedGravityDerivatives) and
-    # ∂M_ij/∂π = (Y(q, 0, e_j) − Y(q, 0, 0))_i. With (i, j) flattened to one output index the
-    # backward is the shared contraction: q̄_k = Σ_ij Ḡ_ij ∂M_ij/∂q_k, π̄ likewise summed
-    # over the batch.
+    # ∂g_i/∂q_k (computeRNEADerivatives, computeGeneralizedGravityDerivatives; the armature
+    # term diag(a) e_j is constant in q) and ∂M_ij/∂π = (Y(q, 0, e_j) − Y(q, 0, 0))_i,
+    # ∂M_ij/∂a_k = δ_ij δ_ik. With (i, j) flattened to one output index the backward is the
+    # shared contraction: q̄_k = Σ_ij Ḡ_ij ∂M_ij/∂q_k, π̄ and ā likewise summed over the batch.
     @staticmethod
     def backward(ctx, grad):
         return _backward("CRBA", ctx, grad)

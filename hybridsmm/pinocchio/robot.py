@@ -77,10 +77,12 @@ class PinocchioRobot:
         self.body_names: tuple[str, ...] = tuple(
             _body_name(model, j) for j in range(1, model.njoints)
         )
-        # learnable inertia (with_inertial_parameters): the source of π and the π last
-        # written into this robot's private model
+        # learnable inertia (with_inertial_parameters) and armature (with_armature): the
+        # sources of π and of the armature, and the values last written into the private model
         self._inertia_source: Callable[[], torch.Tensor] | None = None
         self._synced: np.ndarray | None = None
+        self._armature_source: Callable[[], torch.Tensor] | None = None
+        self._synced_armature: np.ndarray | None = None
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -123,6 +125,15 @@ class PinocchioRobot:
         return np.array(self.model.friction, dtype=float).copy()
 
     @property
+    def armature(self) -> np.ndarray:
+        r"""Armature (reflected rotor inertia) per joint, ``(nq,)`` [kg·m² or kg]: Pinocchio's
+        ``model.armature``, added to the diagonal of :math:`M(q)` by CRBA and ABA (zero unless
+        set with :meth:`with_armature`; a URDF has no field for it)."""
+        if self._armature_source is not None:
+            return self._armature_source().detach().to("cpu", torch.float64).numpy().copy()
+        return np.array(self.model.armature, dtype=float).copy()
+
+    @property
     def effort_limit(self) -> np.ndarray:
         """Effort limits from the URDF ``<limit effort>``, ``(nq,)``."""
         return np.array(self.model.effortLimit, dtype=float).copy()
@@ -151,14 +162,66 @@ class PinocchioRobot:
         """
         robot = PinocchioRobot(self.model.copy(), urdf_path=self.urdf_path)
         robot._inertia_source = source
+        robot._armature_source = self._armature_source
+        return robot
+
+    def with_armature(
+        self, armature: Sequence[float] | np.ndarray | Callable[[], torch.Tensor]
+    ) -> PinocchioRobot:
+        r"""A robot on a private copy of this model with joint armature :math:`a`.
+
+        The armature (a motor's rotor inertia :math:`J_r` reflected through a gear of ratio
+        :math:`G`: :math:`a = G^2 J_r`) is Pinocchio's ``model.armature``; CRBA and ABA add it
+        to the diagonal, :math:`M(q) = M_{\text{links}}(q) + \mathrm{diag}(a)`, so the fused
+        ABA path stays one call. This robot's model is never modified.
+
+        Args:
+            armature: ``(nq,)`` non-negative values [kg·m² for revolute, kg for prismatic
+                joints], or a callable returning the current ``(nq,)`` tensor (a learnable
+                armature, e.g. :class:`~hybridsmm.components.JointArmature`); ``aba`` and
+                ``mass_matrix`` are then differentiable w.r.t. it
+                (:math:`\partial\ddot q/\partial a_i = -M^{-1} e_i\,\ddot q_i`,
+                :math:`\partial M/\partial a_i = e_i e_i^\top`).
+
+        Raises:
+            ShapeError: not ``nq`` finite non-negative values.
+        """
+        robot = PinocchioRobot(self.model.copy(), urdf_path=self.urdf_path)
+        robot._inertia_source = self._inertia_source
+        if callable(armature):
+            robot._armature_source = armature
+            return robot
+        a = np.asarray(armature, dtype=float).reshape(-1)
+        if a.shape != (self.nq,) or not np.all(np.isfinite(a)) or np.any(a < 0):
+            raise ShapeError(
+                f"armature must be {self.nq} finite non-negative values (one per joint "
+                f"{list(self.joint_names)}), got {a.tolist()}"
+            )
+        robot.model.armature = a.copy()
+        robot._data = robot.model.createData()
         return robot
 
     def _parameters(self) -> torch.Tensor | None:
         r"""The current :math:`\pi` for a learnable-inertia robot, else None."""
         return None if self._inertia_source is None else self._inertia_source()
 
-    def _sync(self, pi: torch.Tensor | None) -> None:
-        r"""Write :math:`\pi` ``(nb, 10)`` into the private model (skipped when unchanged)."""
+    def _armature_values(self) -> torch.Tensor | None:
+        """The current armature ``(nq,)`` for a learnable-armature robot, else None."""
+        return None if self._armature_source is None else self._armature_source()
+
+    def _sync(self, pi: torch.Tensor | None, armature: torch.Tensor | None = None) -> None:
+        r"""Write :math:`\pi` ``(nb, 10)`` and the armature ``(nq,)`` into the private model
+        (each skipped when unchanged)."""
+        if armature is not None:
+            if self._armature_source is None:
+                raise ShapeError(
+                    "an armature was passed to a robot that does not own its model; use "
+                    "robot.with_armature(source)"
+                )
+            a = armature.detach().to("cpu", torch.float64).numpy().reshape(-1)
+            if self._synced_armature is None or not np.array_equal(a, self._synced_armature):
+                self.model.armature = a.copy()
+                self._synced_armature = a.copy()
         if pi is None:
             return
         if self._inertia_source is None:  # never write into a model the user owns
@@ -341,12 +404,12 @@ class PinocchioRobot:
         for n, t in (("q", q), ("v", v), ("tau", tau)):
             self._check(n, t)
         q, v, tau = torch.broadcast_tensors(q, v, tau)
-        return ABA.apply(self, q, v, tau, self._parameters())
+        return ABA.apply(self, q, v, tau, self._parameters(), self._armature_values())
 
     def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
         """Joint-space inertia matrix :math:`M(q)` (CRBA), ``(..., nq, nq)`` [kg, kg·m²]."""
         self._check("q", q)
-        return CRBA.apply(self, q, self._parameters())
+        return CRBA.apply(self, q, self._parameters(), self._armature_values())
 
     def coriolis(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         """Coriolis and centrifugal force :math:`C(q,\\dot q)\\dot q`, ``(..., nq)``."""

@@ -302,7 +302,7 @@ class BatchedTrainer:
         va = stack(vals, "validation") if vals[0] is not None else None
 
         template = copy.deepcopy(self.models[0])
-        rollout = _Rollout(make_integrator(cfg.integrator, template, trains[0].dt))
+        rollout = _Rollout(make_integrator(cfg.integrator, template, trains[0].dt, cfg.substeps))
         prefix = "integrator.model."
         names = _used_parameters(rollout, tr, mask)
         params = [

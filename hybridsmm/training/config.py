@@ -44,6 +44,8 @@ class TrainingConfig:
         seed: seed of the shuffling generator.
         dtype: ``"float64"`` (default) or ``"float32"``; model and data are cast to it.
         integrator: ``"rk4"`` (paper), ``"euler"`` or ``"semi_implicit_euler"``.
+        substeps: integrator sub-steps per step of the data's ``dt`` (``dt / substeps``
+            each, input held), e.g. to match a plant simulated at a finer step.
         rollout_steps: ``H`` of the multi-step loss (trajectory data only; 1 = one-step).
         eval_batch_size: chunk size for validation passes (memory only).
         checkpoint_path: where to write checkpoints (``None``: no checkpoints).
@@ -70,6 +72,7 @@ class TrainingConfig:
     dtype: str = "float64"
     integrator: str = "rk4"
     rollout_steps: int = 1
+    substeps: int = 1
     eval_batch_size: int = 8192
     checkpoint_path: str | None = None
     checkpoint_every: int = 0
@@ -81,7 +84,7 @@ class TrainingConfig:
         def bad(name, why):
             raise TrainingConfigError(f"TrainingConfig.{name}={getattr(self, name)!r}: {why}")
 
-        for name in ("epochs", "batch_size", "rollout_steps", "eval_batch_size"):
+        for name in ("epochs", "batch_size", "rollout_steps", "substeps", "eval_batch_size"):
             if int(getattr(self, name)) < 1:
                 bad(name, "must be a positive integer")
         if not self.lr > 0:

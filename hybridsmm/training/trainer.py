@@ -113,7 +113,7 @@ class Trainer:
         """Mean loss of the model on ``dataset`` (no gradients)."""
         self._check_data(dataset, None)
         self.model.to(self._dtype)
-        step = make_integrator(self.config.integrator, self.model, dataset.dt)
+        step = make_integrator(self.config.integrator, self.model, dataset.dt, self.config.substeps)
         tensors = _windows(dataset, self.config.rollout_steps, self._dtype)
         return self._evaluate(step, tensors, dataset.angle_mask)
 
@@ -154,7 +154,7 @@ class Trainer:
         tr = _windows(train, cfg.rollout_steps, dtype)
         va = _windows(val, cfg.rollout_steps, dtype) if val is not None else None
         mask = train.angle_mask
-        step = make_integrator(cfg.integrator, self.model, train.dt)
+        step = make_integrator(cfg.integrator, self.model, train.dt, cfg.substeps)
         params = self.model.learnable_parameters()
         fingerprint = data_fingerprint(tr, va, train.dt)
         signature = model_signature(self.model)
