@@ -28,7 +28,7 @@ batch at once (a few µs per sample).
 >>> again = data.load_dataset("train.npz", system=cp, dt=0.05)   # doctest: +SKIP
 """
 
-from .datasets import TrajectoryDataset, TransitionDataset
+from .datasets import FLAG_CONTACT, FLAG_JOINT_LIMIT, TrajectoryDataset, TransitionDataset
 from .io import load_dataset, save_dataset
 from .sampling import (
     DEFAULT_DT,
@@ -43,6 +43,8 @@ from .sampling import (
 __all__ = [
     "TransitionDataset",
     "TrajectoryDataset",
+    "FLAG_JOINT_LIMIT",
+    "FLAG_CONTACT",
     "sample_transitions",
     "paper_test_set",
     "sample_trajectories",

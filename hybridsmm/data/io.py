@@ -49,6 +49,8 @@ def save_dataset(dataset, path: str | os.PathLike, overwrite: bool = False) -> P
     }
     if isinstance(dataset, TransitionDataset):
         arrays["x_next"] = dataset.x_next.detach().cpu().numpy()
+    if getattr(dataset, "flags", None) is not None:
+        arrays["flags"] = dataset.flags.cpu().numpy()
     with atomic_write(path, overwrite=overwrite, exists_error=DataError) as f:
         np.savez(f, **arrays)
     _log.info("saved %s of %d samples to %s", type(dataset).__name__, len(dataset), path)
@@ -99,6 +101,7 @@ def load_dataset(
         system=str(arrays["system"]),
         angle_mask=tuple(bool(a) for a in arrays["angle_mask"]),
         meta=meta,
+        flags=torch.from_numpy(arrays["flags"]) if "flags" in arrays else None,
     )
     x, u = torch.from_numpy(arrays["x"]), torch.from_numpy(arrays["u"])
     kind = str(arrays["kind"])
