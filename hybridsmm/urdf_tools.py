@@ -29,6 +29,7 @@ __all__ = [
     "read_actuated_joints",
     "movable_joints",
     "perturb_urdf",
+    "write_urdf_parameters",
 ]
 
 _log = logging.getLogger(__name__)
@@ -220,6 +221,97 @@ def perturb_urdf(
     with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError) as fh:
         tree.write(fh, xml_declaration=True, encoding="utf-8")
     _log.info("wrote %s with link scales %s", out_path, factors)
+    return out_path
+
+
+def write_urdf_parameters(
+    path: str | os.PathLike,
+    out_path: str | os.PathLike,
+    *,
+    gear: Mapping[str, float] | None = None,
+    dynamics: Mapping[str, tuple[float | None, float | None]] | None = None,
+    armature: Mapping[str, float] | None = None,
+    link_scales: Mapping[str, float] | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write a copy of a URDF with actuator, friction and mass values replaced.
+
+    Args:
+        path: source URDF; out_path: where to write (through the one atomic writer).
+        gear: ``{joint: ratio}`` written to ``<mechanicalReduction>`` (a
+            ``SimpleTransmission`` is added for a joint without one).
+        dynamics: ``{joint: (damping, friction)}`` for ``<dynamics>`` (None keeps a value).
+        armature: ``{joint: a}``, written as a comment (a URDF has no armature field).
+        link_scales: ``{link: factor}`` applied to the link's mass and inertia.
+        overwrite: allow replacing ``out_path``.
+
+    Raises:
+        URDFError: ``out_path`` exists without ``overwrite``, or the result is invalid.
+        UnknownNameError: a joint or link the file does not have.
+    """
+    out_path = Path(out_path)
+    if out_path.exists() and not overwrite:
+        raise URDFError(f"{out_path} exists; pass overwrite=True to replace it")
+    validate_urdf(path)
+    tree = ET.parse(os.fspath(path))
+    root = tree.getroot()
+    joints = {j.get("name"): j for j in root.iter("joint") if j.get("type") in _MOVABLE}
+    for what in (gear, dynamics, armature):
+        _check_names(list(what or {}), list(joints), "joint")
+    for name, ratio in (gear or {}).items():
+        tr = next(
+            (
+                t
+                for t in root.iter("transmission")
+                for j in t.findall("joint")
+                if j.get("name") == name
+            ),
+            None,
+        )
+        if tr is None:
+            tr = ET.SubElement(root, "transmission", name=f"{name}_transmission")
+            ET.SubElement(tr, "type").text = "transmission_interface/SimpleTransmission"
+            ET.SubElement(tr, "joint", name=name)
+            ET.SubElement(
+                ET.SubElement(tr, "actuator", name=f"{name}_motor"), "mechanicalReduction"
+            )
+        el = tr.find("actuator/mechanicalReduction")
+        if el is None:
+            el = tr.find("mechanicalReduction")
+        if el is None:
+            act = tr.find("actuator")
+            if act is None:
+                act = ET.SubElement(tr, "actuator", name=f"{name}_motor")
+            el = ET.SubElement(act, "mechanicalReduction")
+        el.text = repr(float(ratio))
+    for name, (damping, friction) in (dynamics or {}).items():
+        dyn = joints[name].find("dynamics")
+        if dyn is None:
+            dyn = ET.SubElement(joints[name], "dynamics")
+        if damping is not None:
+            dyn.set("damping", repr(float(damping)))
+        if friction is not None:
+            dyn.set("friction", repr(float(friction)))
+    for name, a in (armature or {}).items():
+        joints[name].append(
+            ET.Comment(f" hybridsmm: armature {float(a)!r} (reflected rotor inertia) ")
+        )
+    if link_scales:
+        links = {link.get("name"): link for link in root.iter("link")}
+        _check_names(list(link_scales), list(links), "link")
+        for name, f in link_scales.items():
+            inertial = links[name].find("inertial")
+            if inertial is None:
+                continue
+            mass = inertial.find("mass")
+            mass.set("value", repr(float(mass.get("value")) * float(f)))
+            inertia = inertial.find("inertia")
+            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                if inertia is not None and inertia.get(key) is not None:
+                    inertia.set(key, repr(float(inertia.get(key)) * float(f)))
+    with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError) as fh:
+        tree.write(fh, xml_declaration=True, encoding="utf-8")
+    validate_urdf(out_path)
     return out_path
 
 

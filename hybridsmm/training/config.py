@@ -134,7 +134,7 @@ class TrainingConfig:
 
 @dataclass
 class TrainingResult:
-    """What :meth:`Trainer.fit` returns.
+    r"""What :meth:`Trainer.fit` returns.
 
     Attributes:
         history: per-epoch lists ``train_loss`` (mean over the epoch's batches, before each
@@ -146,6 +146,11 @@ class TrainingResult:
         resumed_from_epoch: epochs already done in the checkpoint resumed from (or 0).
         timings: ``total_s`` (this call), ``train_s``, ``val_s``, ``per_epoch_s``.
         config: the :class:`TrainingConfig` as a dict.
+        physical_parameters: the learnable physical parameters after training (gear,
+            armature, friction, bodies; :func:`hybridsmm.identification.identified_parameters`).
+        diagnostics: ``initial_loss`` (before the first step), ``data_scale`` (the loss of
+            predicting no motion, :math:`\overline{\|x' \ominus x\|^2}`) and the warnings
+            issued (``warnings``).
     """
 
     history: dict[str, list[float]]
@@ -156,6 +161,8 @@ class TrainingResult:
     resumed_from_epoch: int = 0
     timings: dict[str, float] = field(default_factory=dict)
     config: dict = field(default_factory=dict)
+    physical_parameters: dict = field(default_factory=dict)
+    diagnostics: dict = field(default_factory=dict)
 
     @property
     def final_train_loss(self) -> float:

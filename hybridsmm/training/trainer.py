@@ -13,8 +13,10 @@ from typing import Any
 
 import torch
 
+from ..angles import state_difference
 from ..data import TrajectoryDataset, TransitionDataset
 from ..exceptions import CheckpointError, DataError, NonFiniteError
+from ..identification import identified_parameters
 from ..integrators import make_integrator
 from ..metrics import prediction_loss
 from ..models import DynamicsModel
@@ -32,6 +34,13 @@ from .config import _DTYPES, _RUNTIME_FIELDS, TrainingConfig, TrainingResult
 __all__ = ["Trainer"]
 
 _log = logging.getLogger(__name__)
+
+#: initial loss this many times the data scale triggers the badly-scaled-start warning
+BAD_START_FACTOR = 1e3
+#: an epoch's loss this many times the data scale (or non-finite) triggers the divergence warning
+DIVERGED_FACTOR = 1e6
+#: windows used to measure the initial loss
+_DIAG_SAMPLES = 2048
 
 
 def _windows(ds, steps: int, dtype) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -175,6 +184,7 @@ class Trainer:
         self.model.to(dtype)  # only after every check passed: a refused resume changes nothing
         if cfg.calibrate:
             calibrate(self.model, train)
+        diagnostics = self._diagnose_start(step, tr, mask) if ckpt is None else {}
         if not params:
             _log.info("model has no learnable parameters: evaluating only")
             loss = self._evaluate(step, va if va is not None else tr, mask)
@@ -280,6 +290,7 @@ class Trainer:
                     _log.warning("epoch %d: skipped %d non-finite steps", epoch, skipped)
                 t1 = time.perf_counter()
                 train_loss = total / seen
+                self._diagnose_epoch(epoch, train_loss, skipped, diagnostics)
                 val_loss = self._evaluate(step, va, mask) if va is not None else train_loss
                 t2 = time.perf_counter()
                 train_s, val_s = train_s + (t1 - t0), val_s + (t2 - t1)
@@ -328,6 +339,8 @@ class Trainer:
                 "per_epoch_s": (train_s + val_s) / n_new if n_new else math.nan,
             },
             config=cfg.to_dict(),
+            physical_parameters=identified_parameters(self.model),
+            diagnostics=diagnostics,
         )
         _log.info(
             "trained %d epochs (best %d, val %.3e, early stop %s) in %.1f s",
@@ -338,6 +351,49 @@ class Trainer:
             result.timings["total_s"],
         )
         return result
+
+    def _diagnose_start(self, step, tr, mask) -> dict:
+        """Initial loss vs the data's scale; warns when it is orders of magnitude above."""
+        x0, us, tg = (t[:_DIAG_SAMPLES] for t in tr)
+        with torch.no_grad():
+            d = state_difference(tg, x0.unsqueeze(1).expand_as(tg), mask)
+            scale = float((d * d).sum(-1).mean())
+            try:
+                init = self._evaluate(step, (x0, us, tg), mask)
+            except (NonFiniteError, RuntimeError):
+                init = math.inf
+        out = {"initial_loss": init, "data_scale": scale, "warnings": []}
+        if not math.isfinite(init) or init > BAD_START_FACTOR * max(scale, 1e-300):
+            ratio = init / max(scale, 1e-300)
+            msg = (
+                f"initial loss {init:.3g} is {ratio:.2g}x the data's scale {scale:.3g} (the "
+                "loss of predicting no motion): the model starts far from the data's units. "
+                "Likely causes: inputs u in actuator units (a gear or command range the model "
+                "does not know), an armature or mass the URDF lacks, or data in other units "
+                "than the model's. Remedies: keep TrainingConfig.calibrate=True, give the gear "
+                "(hs.systems.from_urdf(..., gear=...), <mechanicalReduction>) and armature, or "
+                "learn them (hs.from_urdf(..., input='gear', armature='learnable'))"
+            )
+            _log.warning(msg)
+            out["warnings"].append(msg)
+        return out
+
+    def _diagnose_epoch(self, epoch: int, loss: float, skipped: int, diag: dict) -> None:
+        """Warn once when the loss diverges (non-finite steps or far above the data scale)."""
+        if not diag or diag.get("diverged"):
+            return
+        scale = max(diag["data_scale"], 1e-300)
+        if loss > DIVERGED_FACTOR * scale or (skipped and epoch > 0):
+            diag["diverged"] = epoch
+            msg = (
+                f"epoch {epoch}: training loss {loss:.3g} is {loss / scale:.2g}x the data's scale "
+                f"{scale:.3g} ({skipped} non-finite steps): training is diverging. Likely "
+                "causes: a learning rate too large for the model's scale, unconstrained "
+                "physical parameters, or a time step too coarse for the dynamics. Remedies: "
+                "lower TrainingConfig.lr, keep grad_clip, use substeps, check the data's units"
+            )
+            _log.warning(msg)
+            diag["warnings"].append(msg)
 
     def _check_checkpoint(self, ckpt: dict, signature: dict, fingerprint: str, path) -> None:
         diff = signature_mismatch(ckpt["signature"], signature)
