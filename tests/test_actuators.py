@@ -132,3 +132,16 @@ def test_least_squares_start_recovers_gear_armature_and_friction(geared_urdf):
     assert g1 == pytest.approx(GEAR, rel=5e-2)
     hs.scaling.calibrate(other, train)
     assert float(other.input.gear[0]) == g1
+
+
+def test_calibrate_starts_a_psd_mass_residual_at_one_percent_of_the_known_diagonal():
+    sys = hs.systems.load("acrobot")
+    train = data.sample_transitions(sys, 128, seed=0, noise_std=0.0)
+    model = hs.from_urdf(sys, mass="known+residual")
+    known, residual = model.mass.terms
+    q = train.x[:, :2]
+    hs.scaling.calibrate(model, train)
+    with torch.no_grad():
+        dk = torch.diagonal(known.mass_matrix(q), dim1=-2, dim2=-1).mean(0)
+        dr = torch.diagonal(residual.mass_matrix(q), dim1=-2, dim2=-1).mean(0)
+    assert torch.allclose(dr / dk, torch.full_like(dk, 1e-2), rtol=0.05)

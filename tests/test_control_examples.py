@@ -32,3 +32,14 @@ def test_energy_swingup_example_quick(tmp_path):
     assert (tmp_path / "smmc_furuta.pt").is_file()
     true_run = summary["results"]["true model"]
     assert true_run["time_of_catch_s"] is not None and true_run["time_of_catch_s"] < 3.0
+
+
+@pytest.mark.slow
+def test_identify_arm_example_quick(tmp_path):
+    summary = _load("identify_arm").main(["--quick", "--out", str(tmp_path)])
+    assert (tmp_path / "identify_arm.png").is_file()
+    assert (tmp_path / "panda_identified.urdf").is_file()
+    saved = json.loads((tmp_path / "identify_arm.json").read_text())
+    assert set(saved["models"]) == {"hybrid", "smmc", "bbnn", "true", "urdf_only"}
+    # the least-squares start alone already finds the gears within a few percent
+    assert max(summary["relative_error"]["gear"]) < 0.05
