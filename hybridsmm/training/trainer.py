@@ -403,7 +403,8 @@ class Trainer:
                 "the model built the same way (same kind, system and widths)"
             )
         mine = self.config.to_dict()
-        theirs = ckpt["config"]
+        # a field added after the checkpoint was written (e.g. substeps) had its default then
+        theirs = TrainingConfig().to_dict() | ckpt["config"]
         fields = sorted(
             k
             for k in set(mine) | set(theirs)
