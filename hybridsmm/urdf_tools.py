@@ -3,8 +3,9 @@
 * :func:`validate_urdf` parses a file and checks that it is physically meaningful
   (one kinematic tree, physical masses and inertias, non-zero axes, no massless moving
   subtree, no mimic joint or floating base unless waived).
-* :func:`read_actuated_joints` reads the actuated joints from ``<transmission>`` elements
-  (yourdfpy 0.0.60 does not parse transmissions, so the XML is read directly).
+* :func:`read_transmissions` reads the actuated joints and their gear ratios
+  (``<mechanicalReduction>``) from ``<transmission>`` elements, :func:`read_actuated_joints`
+  just the joints (yourdfpy 0.0.60 does not parse transmissions, so the XML is read directly).
 * :func:`perturb_urdf` writes a copy with scaled link masses/inertias (a wrong prior).
 """
 
@@ -26,9 +27,11 @@ from .io import atomic_write
 __all__ = [
     "WAIVABLE",
     "validate_urdf",
+    "read_transmissions",
     "read_actuated_joints",
     "movable_joints",
     "perturb_urdf",
+    "write_urdf_parameters",
 ]
 
 _log = logging.getLogger(__name__)
@@ -252,6 +255,58 @@ def movable_joints(path: str | os.PathLike) -> list[str]:
     return [j.name for j in _load(path).robot.joints if j.type in _MOVABLE]
 
 
+def read_transmissions(path: str | os.PathLike) -> list[tuple[str, float]] | None:
+    """Actuated joints and gear ratios of the file's ``<transmission>`` elements, in order.
+
+    The ratio is the transmission's ``<mechanicalReduction>`` :math:`G` (joint torque
+    :math:`\tau = G u` for an actuator effort ``u``), read from its ``<actuator>`` (ROS
+    format) or from the transmission itself (the older format); 1 when absent.
+
+    Returns:
+        ``[(joint_name, reduction), ...]``, or None if the file has no transmission.
+
+    Raises:
+        URDFError: a transmission names a joint the file does not have, a joint appears in
+            two transmissions, or a reduction is not a finite non-zero number.
+    """
+    path = os.fspath(path)
+    _load(path)
+    root = ET.parse(path).getroot()
+    out: list[tuple[str, float]] = []
+    for tr in root.iter("transmission"):
+        el = tr.find("actuator/mechanicalReduction")
+        if el is None:
+            el = tr.find("mechanicalReduction")
+        text = (el.text or "").strip() if el is not None else "1"
+        try:
+            ratio = float(text)
+        except ValueError:
+            ratio = float("nan")
+        if not (np.isfinite(ratio) and ratio != 0):
+            raise URDFError(
+                f"transmission {tr.get('name')!r} in {path} has <mechanicalReduction> "
+                f"{text!r}; it must be a finite non-zero number (the gear ratio)"
+            )
+        for j in tr.findall("joint"):
+            out.append((j.get("name") or (j.text or "").strip(), ratio))
+    if not out:
+        return None
+    movable = movable_joints(path)
+    seen = set()
+    for n, _ in out:
+        if n not in movable:
+            keep = [m for m, _ in out if m in movable]
+            raise URDFError(
+                f"transmission in {path} names joint {n!r}, which is not a movable joint "
+                f"(movable joints: {movable}); choose the actuated joints yourself, e.g. "
+                f"systems.load(path, actuated={keep})"
+            )
+        if n in seen:
+            raise URDFError(f"joint {n!r} appears in two transmissions in {path}")
+        seen.add(n)
+    return out
+
+
 def read_actuated_joints(path: str | os.PathLike) -> list[str] | None:
     """Actuated joints named by the file's ``<transmission>`` elements, in order.
 
@@ -259,27 +314,10 @@ def read_actuated_joints(path: str | os.PathLike) -> list[str] | None:
         the joint names, or None if the file has no transmission.
 
     Raises:
-        URDFError: if a transmission names a joint the file does not have.
+        URDFError: as :func:`read_transmissions`.
     """
-    path = os.fspath(path)
-    _load(path)
-    root = ET.parse(path).getroot()
-    names = []
-    for tr in root.iter("transmission"):
-        for j in tr.findall("joint"):
-            names.append(j.get("name") or (j.text or "").strip())
-    if not names:
-        return None
-    movable = movable_joints(path)
-    for n in names:
-        if n not in movable:
-            keep = [m for m in names if m in movable]
-            raise URDFError(
-                f"transmission in {path} names joint {n!r}, which is not a movable joint "
-                f"(movable joints: {movable}); choose the actuated joints yourself, e.g. "
-                f"systems.load(path, actuated={keep})"
-            )
-    return names
+    tr = read_transmissions(path)
+    return None if tr is None else [n for n, _ in tr]
 
 
 def perturb_urdf(
@@ -330,6 +368,97 @@ def perturb_urdf(
     with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError) as fh:
         tree.write(fh, xml_declaration=True, encoding="utf-8")
     _log.info("wrote %s with link scales %s", out_path, factors)
+    return out_path
+
+
+def write_urdf_parameters(
+    path: str | os.PathLike,
+    out_path: str | os.PathLike,
+    *,
+    gear: Mapping[str, float] | None = None,
+    dynamics: Mapping[str, tuple[float | None, float | None]] | None = None,
+    armature: Mapping[str, float] | None = None,
+    link_scales: Mapping[str, float] | None = None,
+    overwrite: bool = False,
+) -> Path:
+    """Write a copy of a URDF with actuator, friction and mass values replaced.
+
+    Args:
+        path: source URDF; out_path: where to write (through the one atomic writer).
+        gear: ``{joint: ratio}`` written to ``<mechanicalReduction>`` (a
+            ``SimpleTransmission`` is added for a joint without one).
+        dynamics: ``{joint: (damping, friction)}`` for ``<dynamics>`` (None keeps a value).
+        armature: ``{joint: a}``, written as a comment (a URDF has no armature field).
+        link_scales: ``{link: factor}`` applied to the link's mass and inertia.
+        overwrite: allow replacing ``out_path``.
+
+    Raises:
+        URDFError: ``out_path`` exists without ``overwrite``, or the result is invalid.
+        UnknownNameError: a joint or link the file does not have.
+    """
+    out_path = Path(out_path)
+    if out_path.exists() and not overwrite:
+        raise URDFError(f"{out_path} exists; pass overwrite=True to replace it")
+    validate_urdf(path)
+    tree = ET.parse(os.fspath(path))
+    root = tree.getroot()
+    joints = {j.get("name"): j for j in root.iter("joint") if j.get("type") in _MOVABLE}
+    for what in (gear, dynamics, armature):
+        _check_names(list(what or {}), list(joints), "joint")
+    for name, ratio in (gear or {}).items():
+        tr = next(
+            (
+                t
+                for t in root.iter("transmission")
+                for j in t.findall("joint")
+                if j.get("name") == name
+            ),
+            None,
+        )
+        if tr is None:
+            tr = ET.SubElement(root, "transmission", name=f"{name}_transmission")
+            ET.SubElement(tr, "type").text = "transmission_interface/SimpleTransmission"
+            ET.SubElement(tr, "joint", name=name)
+            ET.SubElement(
+                ET.SubElement(tr, "actuator", name=f"{name}_motor"), "mechanicalReduction"
+            )
+        el = tr.find("actuator/mechanicalReduction")
+        if el is None:
+            el = tr.find("mechanicalReduction")
+        if el is None:
+            act = tr.find("actuator")
+            if act is None:
+                act = ET.SubElement(tr, "actuator", name=f"{name}_motor")
+            el = ET.SubElement(act, "mechanicalReduction")
+        el.text = repr(float(ratio))
+    for name, (damping, friction) in (dynamics or {}).items():
+        dyn = joints[name].find("dynamics")
+        if dyn is None:
+            dyn = ET.SubElement(joints[name], "dynamics")
+        if damping is not None:
+            dyn.set("damping", repr(float(damping)))
+        if friction is not None:
+            dyn.set("friction", repr(float(friction)))
+    for name, a in (armature or {}).items():
+        joints[name].append(
+            ET.Comment(f" hybridsmm: armature {float(a)!r} (reflected rotor inertia) ")
+        )
+    if link_scales:
+        links = {link.get("name"): link for link in root.iter("link")}
+        _check_names(list(link_scales), list(links), "link")
+        for name, f in link_scales.items():
+            inertial = links[name].find("inertial")
+            if inertial is None:
+                continue
+            mass = inertial.find("mass")
+            mass.set("value", repr(float(mass.get("value")) * float(f)))
+            inertia = inertial.find("inertia")
+            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+                if inertia is not None and inertia.get(key) is not None:
+                    inertia.set(key, repr(float(inertia.get(key)) * float(f)))
+    with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError) as fh:
+        tree.write(fh, xml_declaration=True, encoding="utf-8")
+    validate_urdf(out_path)
     return out_path
 
 

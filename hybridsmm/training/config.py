@@ -69,6 +69,8 @@ class TrainingConfig:
             model must already have it (the trainer never converts a model in place; see
             :func:`require_model_dtype`); the data are cast to it.
         integrator: ``"rk4"`` (paper), ``"euler"`` or ``"semi_implicit_euler"``.
+        substeps: integrator sub-steps per step of the data's ``dt`` (``dt / substeps``
+            each, input held), e.g. to match a plant simulated at a finer step.
         rollout_steps: ``H`` of the multi-step loss (trajectory data only; 1 = one-step).
         eval_batch_size: chunk size for validation passes (memory only).
         checkpoint_path: where to write checkpoints (``None``: no checkpoints).
@@ -95,6 +97,7 @@ class TrainingConfig:
     dtype: str = "float64"
     integrator: str = "rk4"
     rollout_steps: int = 1
+    substeps: int = 1
     eval_batch_size: int = 8192
     checkpoint_path: str | None = None
     checkpoint_every: int = 0
@@ -114,7 +117,7 @@ class TrainingConfig:
                 v, bool | np.bool_
             )
 
-        for name in ("epochs", "batch_size", "rollout_steps", "eval_batch_size"):
+        for name in ("epochs", "batch_size", "rollout_steps", "substeps", "eval_batch_size"):
             if not is_int(getattr(self, name)) or getattr(self, name) < 1:
                 bad(name, "must be a positive integer")
         for name in ("seed", "checkpoint_every"):
@@ -176,7 +179,7 @@ class TrainingConfig:
 
 @dataclass
 class TrainingResult:
-    """What :meth:`Trainer.fit` returns.
+    r"""What :meth:`Trainer.fit` returns.
 
     Attributes:
         history: per-epoch lists ``train_loss`` (mean over the epoch's batches, before each
@@ -188,6 +191,11 @@ class TrainingResult:
         resumed_from_epoch: epochs already done in the checkpoint resumed from (or 0).
         timings: ``total_s`` (this call), ``train_s``, ``val_s``, ``per_epoch_s``.
         config: the :class:`TrainingConfig` as a dict.
+        physical_parameters: the learnable physical parameters after training (gear,
+            armature, friction, bodies; :func:`hybridsmm.identification.identified_parameters`).
+        diagnostics: ``initial_loss`` (before the first step), ``data_scale`` (the loss of
+            predicting no motion, :math:`\overline{\|x' \ominus x\|^2}`) and the warnings
+            issued (``warnings``).
     """
 
     history: dict[str, list[float]]
@@ -198,6 +206,8 @@ class TrainingResult:
     resumed_from_epoch: int = 0
     timings: dict[str, float] = field(default_factory=dict)
     config: dict = field(default_factory=dict)
+    physical_parameters: dict = field(default_factory=dict)
+    diagnostics: dict = field(default_factory=dict)
 
     @property
     def final_train_loss(self) -> float:
