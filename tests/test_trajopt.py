@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -396,3 +397,29 @@ def test_penalty_multiplier_floor_holds_and_converges():
     assert res.kkt_residual <= 1e-6 and res.max_defect() <= 1e-8
     # plain steps keep nu >= kappa |y| of the QP, which converges to the NLP's multipliers
     assert res.history[-1].penalty >= kappa * np.max(np.abs(res.multipliers)) * (1 - 1e-3)
+
+
+def test_finite_difference_hessian_fallback_is_logged_once_per_model(caplog):
+    """A Pinocchio-backed model's backward raises on a second differentiation: the designed
+    fallback (Hessians from finite differences of Jacobians) is one well-formed INFO line,
+    logged once per model however many problems are transcribed; the results agree with a
+    pure-torch model of the same cart-pole."""
+    import hybridsmm as hs
+
+    s = hs.systems.load("cartpole")
+    z_ref = HermiteSimpson(_cartpole_problem(num_knots=4)).initial_guess() + 0.1
+    y = np.random.default_rng(3).normal(size=(3, 4))
+    H_ref = HermiteSimpson(_cartpole_problem(num_knots=4)).element_hessians(z_ref, y)
+    name = "hybridsmm.trajopt.transcription"
+    with caplog.at_level(logging.INFO, logger=name):
+        for _ in range(2):
+            nlp = HermiteSimpson(TrajectoryProblem.swingup(s.true_model, "cartpole", num_knots=4))
+            H = nlp.element_hessians(z_ref, y)
+            assert nlp._hessian_fd
+            np.testing.assert_allclose(H, H_ref, atol=1e-6 * np.abs(H_ref).max())
+    records = [r for r in caplog.records if r.name == name]
+    assert len(records) == 1, [r.getMessage() for r in records]
+    msg = records[0].getMessage()
+    assert records[0].levelno == logging.INFO
+    assert msg.count("(") == msg.count(")") and msg.endswith(".")
+    assert "not twice differentiable" in msg and "StructuredMechanicalModel" in msg

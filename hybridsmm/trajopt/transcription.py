@@ -24,6 +24,7 @@ pass where the model supports it), ``nx + nu`` more for the exact element Hessia
 from __future__ import annotations
 
 import logging
+import weakref
 from collections.abc import Callable
 
 import numpy as np
@@ -46,6 +47,35 @@ from .problem import TrajectoryProblem
 __all__ = ["TrajectoryTranscription", "HermiteSimpson", "RK4Shooting"]
 
 logger = logging.getLogger(__name__)
+
+#: models whose finite-difference Hessian fallback was already logged (logged once per model)
+_FALLBACK_LOGGED: weakref.WeakSet = weakref.WeakSet()
+
+
+def _log_hessian_fallback(model, exc: SolverError) -> None:
+    """Log, once per model, that its Hessians come from finite differences of Jacobians.
+
+    A backward that raises on a second differentiation (a custom
+    :class:`torch.autograd.Function` such as Pinocchio's) is the designed case of the
+    fallback: INFO. A backward that silently drops terms is a defect of the model the user
+    should hear about: WARNING. Either way the fallback's Hessians have passed the check.
+    """
+    try:
+        if model in _FALLBACK_LOGGED:
+            return
+        _FALLBACK_LOGGED.add(model)
+    except TypeError:  # not weak-referenceable: log every time
+        pass
+    raised = isinstance(exc.__cause__, RuntimeError)
+    logger.log(
+        logging.INFO if raised else logging.WARNING,
+        "%s has no usable autograd second derivatives (%s), so trajectory optimisation "
+        "computes its Hessians by central differences of its Jacobians.",
+        type(model).__name__,
+        "its backward is not twice differentiable"
+        if raised
+        else "its Hessian-vector products differ from finite differences",
+    )
 
 
 class TrajectoryTranscription(StructuredNLP):
@@ -187,14 +217,9 @@ class TrajectoryTranscription(StructuredNLP):
             try:
                 self._check_hessians(z)
             except SolverError as exc:
-                logger.warning(
-                    "autograd second derivatives of %s are unusable (%s); using central "
-                    "differences of its Jacobians for the Hessians instead",
-                    type(self.problem.model).__name__,
-                    str(exc).split(";")[0],
-                )
                 self._hessian_fd = True
                 self._check_hessians(z)
+                _log_hessian_fallback(self.problem.model, exc)
             self._hessian_checked = True
         return self._element_hessians(z, weights)
 
@@ -212,7 +237,7 @@ class TrajectoryTranscription(StructuredNLP):
         try:
             Hv = np.einsum("kij,kj->ki", self._element_hessians(z, w), v[self.element_cols[:, ci]])
         except RuntimeError as exc:  # raised by a once-differentiable backward
-            raise SolverError(f"second derivatives of the model failed ({exc})") from exc
+            raise SolverError(f"the model's backward is not twice differentiable: {exc}") from exc
         grads = [
             np.einsum("kr,krj->kj", w, self.element_jacobians(z + s * eps * v)[1])[:, ci]
             for s in (1.0, -1.0)
