@@ -125,13 +125,15 @@ def _swingup(args: argparse.Namespace) -> int:
         args.system,
         args.model,
         args.checkpoint,
+        variant=args.variant,
         method=args.method,
         grid=args.grid,
         switch_radius=args.switch_radius,
         workers=args.workers,
         progress=not args.no_progress,
     )
-    out = {k: res[k] for k in ("J", "final_distance", "best_weights", "solver", "timings")}
+    keys = ("J", "final_distance", "best_weights", "solver", "timings")
+    out = {"system": args.system, "variant": args.variant, **{k: res[k] for k in keys}}
     print(json.dumps(out, indent=2))
     if args.json:
         print(f"wrote {save_result(res, args.json)}")
@@ -142,8 +144,8 @@ def _swingup(args: argparse.Namespace) -> int:
 
 def _table1_edit(args: argparse.Namespace):
     """The ``hybridsmm table1`` options as an edit of the preset's tables: ``--systems``
-    filters, ``--seeds`` sets ``range(seeds)``, ``--epochs``/``--n-test``/``--grid`` replace
-    their values in every table, ``--n-train`` the size of the main row (the first table of
+    filters, ``--seeds`` sets ``range(seeds)``, ``--epochs``/``--n-test``/``--grid``/
+    ``--variant`` replace their values in every table, ``--n-train`` the size of the main row (the first table of
     each kind) and ``--quick`` drops the extra rows (the later tables)."""
 
     def edit(data: dict) -> dict:
@@ -167,6 +169,8 @@ def _table1_edit(args: argparse.Namespace):
                         t[key] = value
                 if kind == "swingup" and args.grid is not None:
                     t["grid"] = args.grid
+                if args.variant is not None:
+                    t["variant"] = args.variant
                 kept.append(t)
             data[kind] = kept
         return data
@@ -214,33 +218,72 @@ def _report(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------ the parser
-def _first_paragraph(doc: str | None) -> str:
-    return (doc or "").strip().split("\n\n")[0].replace("\n", " ")
+#: the top-level description (plain text: argparse prints it as it is)
+_DESCRIPTION = (
+    "Re-run the experiments of the paper: train models on transitions of a bundled system "
+    "(generalization), plan and track swing-ups (swingup), assemble Table 1 (table1), run "
+    "whole studies cell by cell (sweep) and draw their figures and tables (report). Results "
+    "are written as JSON, figures as PNG."
+)
+
+
+def _default(text: str) -> str:
+    """A help text that ends with the option's default (argparse fills ``%(default)s``)."""
+    return f"{text} (default: %(default)s)"
 
 
 def _add_generalization(sub) -> None:
     from .builders import MODEL_KINDS
-    from .experiments import generalization
+    from .systems import SYSTEMS, VARIANTS
 
     p = sub.add_parser(
         "generalization",
-        help="train a model on N transitions and report the test error (paper Fig. 2)",
-        description=_first_paragraph(generalization.__doc__),
+        help="train a model on N transitions and report its test error (paper Fig. 2)",
+        description="Train one model on N transitions of a bundled system, sampled as in "
+        "the paper, and report its one-step test error (one point of the paper's Fig. 2). "
+        "With --plot, draw the error against N from result JSONs instead.",
     )
-    p.add_argument("--system", default="cartpole", help="bundled system (default cartpole)")
-    p.add_argument("--variant", default="paper", choices=("paper", "friction"))
-    p.add_argument("--model", default="smmc", choices=sorted(MODEL_KINDS), help="model kind")
-    p.add_argument("--n-train", type=_positive, default=1024, help="training transitions")
-    p.add_argument("--seed", type=_non_negative, default=0)
-    p.add_argument("--epochs", type=_positive, default=2000)
-    p.add_argument("--patience", type=_non_negative, default=500, help="early stopping (0: off)")
+    p.add_argument("--system", default="cartpole", choices=SYSTEMS, help=_default("system"))
     p.add_argument(
-        "--n-test", type=_positive, default=None, help="test transitions (default paper)"
+        "--variant",
+        default="paper",
+        choices=VARIANTS,
+        help=_default("plant the data come from: paper (frictionless) or friction"),
     )
-    p.add_argument("--batch-size", type=_positive, default=256)
-    p.add_argument("--threads", type=_positive, default=1, help="torch threads (default 1)")
-    p.add_argument("--json", type=Path, default=None, help="write the result here")
-    p.add_argument("--save-model", type=Path, default=None, help="save the trained weights here")
+    p.add_argument(
+        "--model", default="smmc", choices=sorted(MODEL_KINDS), help=_default("model kind")
+    )
+    p.add_argument(
+        "--n-train", type=_positive, default=1024, help=_default("training transitions N")
+    )
+    p.add_argument(
+        "--seed", type=_non_negative, default=0, help=_default("seed of data and networks")
+    )
+    p.add_argument("--epochs", type=_positive, default=2000, help=_default("maximum epochs"))
+    p.add_argument(
+        "--patience",
+        type=_non_negative,
+        default=500,
+        help=_default("stop after this many epochs without a better validation loss; 0: off"),
+    )
+    p.add_argument(
+        "--n-test",
+        type=_positive,
+        default=None,
+        help="test transitions (default: the paper's size for the system)",
+    )
+    p.add_argument("--batch-size", type=_positive, default=256, help=_default("batch size"))
+    p.add_argument("--threads", type=_positive, default=1, help=_default("torch threads"))
+    p.add_argument(
+        "--json", type=Path, default=None, help="write the result here (default: not written)"
+    )
+    p.add_argument(
+        "--save-model",
+        type=Path,
+        default=None,
+        help="save the trained model here, for `hybridsmm swingup --checkpoint` "
+        "(default: not saved)",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument(
         "--periodic",
@@ -253,45 +296,135 @@ def _add_generalization(sub) -> None:
         type=Path,
         default=None,
         metavar="JSON",
-        help="instead of training: plot these result JSONs (error vs N) to --png",
+        help="instead of training: plot these result JSONs (error against N) to --png "
+        "(default: train)",
     )
-    p.add_argument("--png", type=Path, default=Path("generalization.png"))
+    p.add_argument(
+        "--png", type=Path, default=Path("generalization.png"), help=_default("figure of --plot")
+    )
     p.set_defaults(func=_generalization)
 
 
 def _add_swingup(sub) -> None:
     from .experiments.swingup import GRIDS, SWINGUP_SYSTEMS
+    from .systems import VARIANTS
 
-    p = sub.add_parser("swingup", help="plan a swing-up on a model, track it on the true system")
-    p.add_argument("--system", choices=SWINGUP_SYSTEMS, default="cartpole")
-    p.add_argument("--model", default="true", help="model kind (true, smmc, bbnn, ...)")
-    p.add_argument("--checkpoint", default=None, help="weights of the trained model")
-    p.add_argument("--method", choices=("rk4_shooting", "hermite_simpson"), default="rk4_shooting")
-    p.add_argument("--grid", choices=sorted(GRIDS), default="paper")
-    p.add_argument("--switch-radius", type=_positive_float, default=None)
-    p.add_argument("--workers", type=_positive, default=None)
-    p.add_argument("--json", default=None, help="write the full result here")
-    p.add_argument("--plot", default=None, help="PNG of nominal vs realised trajectories")
-    p.add_argument("--no-progress", action="store_true")
+    sizes = {k: len(g["q"]) * len(g["r"]) * len(g["qf"]) for k, g in GRIDS.items()}
+    grids = ", ".join(f"{k}: {n} points" for k, n in sizes.items())
+    p = sub.add_parser(
+        "swingup",
+        help="plan a swing-up on a model, track it with TVLQR on the true system",
+        description="Plan a swing-up on a design model (the true model or a trained one, "
+        "--checkpoint) by trajectory optimisation, track it with TVLQR on the true system of "
+        "the chosen variant for every weight of the TVLQR grid, and report the best "
+        "J = min_t ||x_t - x_g||^2 and the final distance (one cell of the paper's Table 1).",
+    )
+    p.add_argument("--system", choices=SWINGUP_SYSTEMS, default="cartpole", help=_default("system"))
+    p.add_argument(
+        "--variant",
+        choices=VARIANTS,
+        default="paper",
+        help=_default(
+            "the plant the plan is tracked on, and J measured on: paper (frictionless) or "
+            "friction; a checkpoint must have been trained on it"
+        ),
+    )
+    p.add_argument(
+        "--model",
+        default="true",
+        help=_default("design model kind: true (the true model) or a trained kind (smmc, ...)"),
+    )
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        help="weights of the trained model (from `hybridsmm generalization --save-model`); "
+        "required unless --model true (default: none)",
+    )
+    p.add_argument(
+        "--method",
+        choices=("rk4_shooting", "hermite_simpson"),
+        default="rk4_shooting",
+        help=_default("transcription of the trajectory optimisation"),
+    )
+    p.add_argument(
+        "--grid",
+        choices=sorted(GRIDS),
+        default="paper",
+        help=_default(
+            f"TVLQR weight grid tried on the true system ({grids}); paper, the default, is "
+            "the full grid and takes minutes"
+        ),
+    )
+    p.add_argument(
+        "--switch-radius",
+        type=_positive_float,
+        default=None,
+        help="hand over to the goal LQR once ||x - x_g|| is below this (default: never)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_positive,
+        default=None,
+        help="processes for the TVLQR grid (default: all cores)",
+    )
+    p.add_argument("--json", default=None, help="write the full result here (default: not written)")
+    p.add_argument(
+        "--plot",
+        default=None,
+        help="PNG of the nominal and realised trajectories (default: not drawn)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     p.set_defaults(func=_swingup)
 
     t = sub.add_parser(
         "table1",
-        help="train models and assemble the paper's Table 1 (a sweep preset, default table1)",
+        help="train the models and assemble the paper's Table 1 (a sweep preset)",
+        description="Run the table1 sweep preset (or another study): train the models it "
+        "needs, plan and track their swing-ups, and print Table 1 beside the paper's "
+        "numbers. The options below edit the preset; finished cells in --results are "
+        "reused, so an interrupted run resumes.",
     )
-    t.add_argument("--preset", default="table1", help="study preset or TOML file (default: table1)")
-    t.add_argument("--results", default="results/table1")
+    t.add_argument("--preset", default="table1", help=_default("study preset or TOML file"))
+    t.add_argument("--results", default="results/table1", help=_default("results folder"))
     t.add_argument(
-        "--systems", nargs="+", choices=SWINGUP_SYSTEMS, default=None, help="keep only these"
+        "--systems",
+        nargs="+",
+        choices=SWINGUP_SYSTEMS,
+        default=None,
+        help="keep only these systems (default: the preset's)",
     )
-    t.add_argument("--seeds", type=_positive, default=None, help="seeds 0..SEEDS-1 (preset: 5)")
-    t.add_argument("--n-train", type=_positive, default=None, help="main row's N (preset: 8192)")
-    t.add_argument("--epochs", type=_positive, default=None, help="preset: 2000")
-    t.add_argument("--n-test", type=_positive, default=None, help="preset: 4096")
-    t.add_argument("--grid", choices=sorted(GRIDS), default=None, help="preset: paper")
-    t.add_argument("--workers", type=_positive, default=None)
-    t.add_argument("--quick", action="store_true", help="only the main row (no BBNN-32768)")
-    t.add_argument("--no-progress", action="store_true")
+    t.add_argument(
+        "--variant",
+        choices=VARIANTS,
+        default=None,
+        help="train on and evaluate on this plant; non-paper results are reported apart, "
+        "under 'system (variant)' (default: the preset's, paper)",
+    )
+    t.add_argument(
+        "--seeds", type=_positive, default=None, help="seeds 0..SEEDS-1 (default: preset, 5)"
+    )
+    t.add_argument(
+        "--n-train",
+        type=_positive,
+        default=None,
+        help="training transitions of the main row (default: preset, 8192)",
+    )
+    t.add_argument("--epochs", type=_positive, default=None, help="epochs (default: preset, 2000)")
+    t.add_argument(
+        "--n-test", type=_positive, default=None, help="test transitions (default: preset, 4096)"
+    )
+    t.add_argument(
+        "--grid",
+        choices=sorted(GRIDS),
+        default=None,
+        help=f"TVLQR weight grid ({grids}; default: the preset's, paper, the full "
+        "486-point grid, minutes per cell)",
+    )
+    t.add_argument(
+        "--workers", type=_positive, default=None, help="parallel jobs (default: all cores)"
+    )
+    t.add_argument("--quick", action="store_true", help="only the main row (no BBNN-32768 row)")
+    t.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     t.set_defaults(func=_table1)
 
 
@@ -299,15 +432,30 @@ def _add_sweep(sub) -> None:
     from .experiments.sweep import EXECUTORS, PRESETS
 
     p = sub.add_parser(
-        "sweep", help="run a study (TOML file or preset) cell by cell, resuming where it stopped"
+        "sweep",
+        help="run a study (TOML file or preset) cell by cell, resuming where it stopped",
+        description="Run a study, a TOML file or a bundled preset, cell by cell: each cell "
+        "(one training or one swing-up) writes one JSON record into --results, and cells "
+        "already there are skipped, so an interrupted sweep resumes.",
     )
-    p.add_argument("study", help=f"TOML file or preset name {list(PRESETS)}")
-    p.add_argument("--results", default="results", help="output folder (default: results)")
-    p.add_argument("--executor", choices=EXECUTORS, default="local")
-    p.add_argument("--workers", type=_positive, default=None, help="parallel jobs (default: cores)")
-    p.add_argument("--address", default=None, help="Ray cluster address (executor ray)")
-    p.add_argument("--report", action="store_true", help="write Fig. 2, Table 1 and summary")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("study", help=f"TOML file or preset name ({', '.join(PRESETS)})")
+    p.add_argument("--results", default="results", help=_default("output folder"))
+    p.add_argument(
+        "--executor",
+        choices=EXECUTORS,
+        default="local",
+        help=_default("local processes or a Ray cluster"),
+    )
+    p.add_argument(
+        "--workers", type=_positive, default=None, help="parallel jobs (default: all cores)"
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address, for --executor ray (default: start a local Ray)",
+    )
+    p.add_argument("--report", action="store_true", help="then write Fig. 2, Table 1 and a summary")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument(
         "--no-batch",
         action="store_true",
@@ -318,7 +466,12 @@ def _add_sweep(sub) -> None:
 
 
 def _add_report(sub) -> None:
-    p = sub.add_parser("report", help="draw Fig. 2, Table 1 and a summary from results")
+    p = sub.add_parser(
+        "report",
+        help="draw Fig. 2, Table 1 and a summary from results",
+        description="Draw Fig. 2 (test error against N), Table 1 (swing-up costs beside "
+        "the paper's) and a Markdown summary from the records of a sweep.",
+    )
     p.add_argument("results_dir", help="folder written by `hybridsmm sweep`")
     p.add_argument("--out", default=None, help="output folder (default: the results folder)")
     p.set_defaults(func=_report)
@@ -327,15 +480,22 @@ def _add_report(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand (``systems``, ``generalization``,
     ``swingup``, ``table1``, ``sweep``, ``report``); each sets ``func``, its handler."""
-    parser = argparse.ArgumentParser(prog="hybridsmm", description=__doc__.splitlines()[0])
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging")
+    parser = argparse.ArgumentParser(prog="hybridsmm", description=_DESCRIPTION)
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more logging (-vv: debug)"
+    )
     parser.add_argument(
         "--debug",
         action="store_true",
         help=f"show the full traceback of an error (also {DEBUG_ENV}=1)",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("systems", help="list the bundled systems")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = sub.add_parser(
+        "systems",
+        help="list the bundled systems",
+        description="Print the bundled systems as JSON: joints, actuated joints, which "
+        "coordinates are angles, start and goal states.",
+    )
     p.set_defaults(func=_systems)
     _add_generalization(sub)
     _add_swingup(sub)

@@ -45,3 +45,36 @@ def test_usage_errors_exit_through_argparse():
     with pytest.raises(SystemExit) as info:
         cli.main(["swingup", "--system", "nonsense"])
     assert info.value.code == 2
+
+
+def _options(parser: argparse.ArgumentParser):
+    return [a for a in parser._actions if a.option_strings and "-h" not in a.option_strings]
+
+
+def test_every_command_and_option_is_described_with_its_default():
+    """Every subcommand has a description; every option a help text, and every option that
+    takes a value shows its default (flags are off by default); no raw RST in the help."""
+    parser = cli.build_parser()
+    top = parser.format_help()
+    assert "``" not in top and ":func:" not in top and ":mod:" not in top
+    for name, p in _subparsers(parser).items():
+        assert p.description and len(p.description) > 40, name
+        text = p.format_help()
+        assert "``" not in text and ":class:" not in text and ":doc:" not in text, name
+        for action in _options(p):
+            assert action.help, (name, action.option_strings)
+            if action.nargs != 0:  # takes a value
+                assert "default" in action.help, (name, action.option_strings)
+    grid = next(a for a in _options(_subparsers(parser)["swingup"]) if "--grid" in a.option_strings)
+    assert grid.default == "paper" and "486" in grid.help and "minutes" in grid.help
+
+
+def test_swingup_cli_records_the_variant(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "r.json"
+    argv = ["swingup", "--system", "cartpole", "--variant", "friction", "--grid", "tiny"]
+    assert cli.main([*argv, "--workers", "1", "--no-progress", "--json", str(out)]) == 0
+    assert json.loads(capsys.readouterr().out.split("\nwrote")[0])["variant"] == "friction"
+    res = json.loads(out.read_text())
+    assert res["config"]["variant"] == "friction" and res["J"] < 1e-12

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from hybridsmm.builders import build_model
 from hybridsmm.exceptions import DataError, HybridSMMError, UnknownNameError
 from hybridsmm.experiments import report, sweep
 from hybridsmm.experiments.artifacts import load_trained_model
@@ -254,3 +255,48 @@ def test_table1_counts_converged_plans_and_labels_the_bigger_bbnn():
     assert tab["bbnn"]["converged"][0] == pytest.approx(1 / 3)
     md = report.table1_markdown(report.swingup_table(recs))
     assert "3/3 converged" in md and "1/3 converged" in md and "0/1 converged" in md
+
+
+def test_swingup_tracks_on_the_variant_asked_for(tmp_path):
+    """``variant`` is the plant: a plan made on the frictionless true model tracks that model
+    to round-off, but on the friction plant the same plan and TVLQR miss by far more; the
+    result records the plant. Weights trained on one variant are refused for another, with
+    the option that fixes it."""
+    from hybridsmm.exceptions import CheckpointError
+    from hybridsmm.experiments.artifacts import save_trained_model
+
+    torch.set_num_threads(1)
+    design = load("cartpole").true_model
+    kw = dict(design_model=design, grid="tiny", workers=1, progress=False)
+    paper = run_swingup("cartpole", "true", variant="paper", **kw)
+    friction = run_swingup("cartpole", "true", variant="friction", **kw)
+    assert (paper["config"]["variant"], friction["config"]["variant"]) == ("paper", "friction")
+    assert paper["J"] < 1e-20
+    assert friction["J"] > 1e6 * paper["J"]
+    w = save_trained_model(
+        build_model("bbnn", load("cartpole", variant="friction"), hidden=(8,)),
+        tmp_path / "friction.pt",
+        kind="bbnn",
+        system=load("cartpole", variant="friction"),
+        hidden=(8,),
+    )
+    with pytest.raises(CheckpointError, match=r"variant 'friction' \(asked: 'paper'\).*--variant"):
+        run_swingup("cartpole", "bbnn", w, grid="tiny")
+    assert load_trained_model("bbnn", load("cartpole", variant="friction"), w) is not None
+
+
+def test_friction_results_are_kept_apart_from_the_paper_ones(tmp_path):
+    """Weights and Table 1 rows of another variant never mix with the paper's."""
+    from hybridsmm.experiments.artifacts import model_weights_path
+
+    paper = model_weights_path(tmp_path, "cartpole", "smmc", 8, 0)
+    friction = model_weights_path(tmp_path, "cartpole", "smmc", 8, 0, variant="friction")
+    assert paper.name == "cartpole_smmc_8_0.pt" and friction != paper
+    recs = [
+        {"cell": {"params": {"system": "cartpole", "model": "smmc", "n_train": 8, **v}},
+         "result": {"J": J}}
+        for v, J in (({}, 1.0), ({"variant": "friction"}, 3.0))
+    ]  # fmt: skip
+    table = report.swingup_table(recs)
+    assert table["cartpole"]["smmc"]["J"][0] == 1.0
+    assert table["cartpole (friction)"]["smmc"]["J"][0] == 3.0

@@ -68,10 +68,14 @@ def model_weights_path(
     n_train: int,
     seed: int,
     periodic: bool = False,
+    *,
+    variant: str = "paper",
 ) -> Path:
-    """Where the sweep keeps a trained model's weights (periodic-input models apart)."""
+    """Where the sweep keeps a trained model's weights (periodic-input models and
+    variants other than the paper's apart: ``models/<system>[_<variant>]_<model>...``)."""
     kind = f"{model}_periodic" if periodic else model
-    return Path(results_dir) / "models" / f"{system}_{kind}_{int(n_train)}_{int(seed)}.pt"
+    name = system if variant == "paper" else f"{system}_{variant}"
+    return Path(results_dir) / "models" / f"{name}_{kind}_{int(n_train)}_{int(seed)}.pt"
 
 
 def _layout(system) -> dict:
@@ -129,8 +133,8 @@ def _check_trained_on(path: Path, saved: Mapping, system) -> None:
     if diff:
         what = ", ".join(f"{k} {a!r} (asked: {b!r})" for k, (a, b) in diff.items())
         raise CheckpointError(
-            f"weights {path} were trained for {what}; load them for the system they were "
-            "trained on, or retrain"
+            f"weights {path} were trained for {what}; load them for the system and variant "
+            "they were trained on (on the command line: --system, --variant), or retrain"
         )
 
 

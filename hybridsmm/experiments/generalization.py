@@ -286,7 +286,13 @@ def run_cell(
     the per-epoch history, saving the trained weights under ``results_dir/models/`` for the
     swing-up cells."""
     out = model_weights_path(
-        results_dir, system, model, n_train, seed, kwargs.get("periodic", False)
+        results_dir,
+        system,
+        model,
+        n_train,
+        seed,
+        kwargs.get("periodic", False),
+        variant=kwargs.get("variant", "paper"),
     )
     kwargs.setdefault("progress", False)
     return run_generalization(
@@ -305,7 +311,15 @@ def run_cells(params: Sequence[dict], results_dir: str = "results") -> list[dict
     system, model, n_train = kw.pop("system"), kw.pop("model"), kw.pop("n_train")
     seeds = [p["seed"] for p in params]
     outs = [
-        model_weights_path(results_dir, system, model, n_train, s, kw.get("periodic", False))
+        model_weights_path(
+            results_dir,
+            system,
+            model,
+            n_train,
+            s,
+            kw.get("periodic", False),
+            variant=kw.get("variant", "paper"),
+        )
         for s in seeds
     ]
     kw.setdefault("progress", False)

@@ -97,7 +97,8 @@ def generalization_table(
 def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]:
     """``{system: {model label: {"J": (mean, std, n), "final": (mean, std, n)}}}``.
 
-    A BBNN trained on more data than the others is labelled ``bbnn-<n_train>``.
+    A BBNN trained on more data than the others is labelled ``bbnn-<n_train>``. Records of
+    another variant than the paper's are kept apart, under ``"<system> (<variant>)"``.
     """
     acc: dict = defaultdict(lambda: defaultdict(lambda: defaultdict(list)))
     sizes = [
@@ -114,13 +115,14 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
             label = f"{label}-{n}"
         J = record_value(rec, "J")
         final = record_value(rec, "final_distance")
+        panel = _panel({"system": "?", **p})
         if J is not None:
-            acc[p.get("system", "?")][label]["J"].append(J)
+            acc[panel][label]["J"].append(J)
         if final is not None:
-            acc[p.get("system", "?")][label]["final"].append(final)
+            acc[panel][label]["final"].append(final)
         solver = rec.get("result", rec).get("solver", {})
         if isinstance(solver, dict) and "success" in solver:
-            acc[p.get("system", "?")][label]["converged"].append(float(bool(solver["success"])))
+            acc[panel][label]["converged"].append(float(bool(solver["success"])))
     return {
         s: {m: {k: _stats(v) for k, v in d.items()} for m, d in models.items()}
         for s, models in acc.items()

@@ -61,6 +61,7 @@ def run_swingup(
     model: str = "true",
     checkpoint: str | os.PathLike | None = None,
     *,
+    variant: str = "paper",
     method: str = "rk4_shooting",
     grid: str = "paper",
     switch_radius: float | None = None,
@@ -74,9 +75,14 @@ def run_swingup(
     """Plan a swing-up on a design model and track it on the true system.
 
     Args:
-        system: ``"furuta"``, ``"cartpole"`` or ``"acrobot"`` (paper variant).
-        model: a model kind (``"true"`` for the true Pinocchio model).
-        checkpoint: weights of a trained model of that kind (not for ``"true"``).
+        system: ``"furuta"``, ``"cartpole"`` or ``"acrobot"``.
+        model: a model kind (``"true"`` for the true Pinocchio model of the variant).
+        checkpoint: weights of a trained model of that kind (not for ``"true"``), saved by
+            :func:`~hybridsmm.experiments.artifacts.save_trained_model`; they must have been
+            trained on ``variant`` of ``system``.
+        variant: the plant (:data:`hybridsmm.systems.VARIANTS`): ``"paper"``
+            (frictionless) or ``"friction"``. The plan is tracked, and ``J`` measured, on
+            this variant's true system; it is recorded as ``config["variant"]``.
         method: ``"rk4_shooting"`` or ``"hermite_simpson"``.
         grid: a key of :data:`GRIDS`.
         switch_radius: hand over to the goal LQR once ``‖x − x_g‖`` is below it.
@@ -88,8 +94,14 @@ def run_swingup(
         keep_trajectories: include nominal and realised trajectories in the result.
 
     Returns:
-        JSON-serialisable dict: ``J``, ``final_distance``, best weights, solver statistics
-        (status, iterations, KKT residual, max defect, time), timings, trajectories.
+        JSON-serialisable dict: ``config`` (the arguments, the variant included), ``J``,
+        ``final_distance``, best weights, solver statistics (status, iterations, KKT
+        residual, max defect, time), timings, trajectories.
+
+    Raises:
+        CheckpointError: a checkpoint for ``"true"``, none for a learned kind, or weights
+            trained on another system or variant (the variant they were trained on is
+            recorded in the file, ``trained_on``).
     """
     if switch_radius is not None and not 0 < switch_radius < float("inf"):
         raise InvalidValueError(f"switch_radius must be positive, got {switch_radius!r}")
@@ -97,7 +109,7 @@ def run_swingup(
         raise UnknownNameError(f"unknown metric {metric!r}; valid: ['cost', 'final_distance']")
     if grid not in GRIDS:
         raise UnknownNameError(f"unknown grid {grid!r}; valid: {sorted(GRIDS)}")
-    sys_ = load_system(system, variant="paper")
+    sys_ = load_system(system, variant=variant)
     if design_model is not None:
         net = design_model
     elif model == "true":
@@ -147,6 +159,7 @@ def run_swingup(
         "experiment": "swingup",
         "config": {
             "system": system,
+            "variant": variant,
             "model": model,
             "checkpoint": None if checkpoint is None else str(checkpoint),
             "method": method,
@@ -251,6 +264,7 @@ def run_cell(
     grid: str = "paper",
     method: str = "rk4_shooting",
     periodic: bool = False,
+    variant: str = "paper",
     **kwargs: Any,
 ) -> dict:
     """Sweep cell: swing-up with a model trained by the generalization cell of the same
@@ -261,7 +275,9 @@ def run_cell(
 
     checkpoint = net = None
     if model != "true":
-        checkpoint = model_weights_path(results_dir, system, model, n_train, seed, periodic)
+        checkpoint = model_weights_path(
+            results_dir, system, model, n_train, seed, periodic, variant=variant
+        )
         if not checkpoint.is_file():
             _log.info("no weights at %s: training %s first", checkpoint, model)
             run_generalization(
@@ -275,14 +291,18 @@ def run_cell(
                 progress=False,
                 model_out=str(checkpoint),
                 periodic=periodic,
+                variant=variant,
             )
         # loaded (and checked against the cell's architecture) before any planning
-        net = load_trained_model(model, load_system(system), checkpoint, periodic=periodic)
+        net = load_trained_model(
+            model, load_system(system, variant=variant), checkpoint, periodic=periodic
+        )
     res = run_swingup(
         system,
         model,
         checkpoint,
         design_model=net,
+        variant=variant,
         grid=grid,
         method=method,
         workers=1,
