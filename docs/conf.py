@@ -51,7 +51,7 @@ nitpicky = True  # every cross-reference must resolve (CI builds with -W -n)
 nitpick_ignore_regex = [
     (
         r"py:.*",
-        r"(torch|numpy|scipy|pin|pinocchio|yourdfpy|collections|pathlib|os|enum|types"
+        r"(torch|nn|numpy|scipy|pin|pinocchio|yourdfpy|collections|pathlib|os|enum|types"
         r"|argparse|concurrent|typing|abc|matplotlib)(\..*)?",
     ),
 ]
@@ -79,6 +79,10 @@ with contextlib.redirect_stdout(io.StringIO()), contextlib.suppress(SystemExit):
 
 # maths: MathJax 3 served from _static (docs/_static/mathjax), no CDN
 mathjax_path = "mathjax/tex-chtml.js"
+
+# typographic quotes and ellipses, but no dashes: "--variant" in the command-line help
+# and in prose stays two hyphens (an en dash cannot be pasted into a shell)
+smartquotes_action = "qe"
 
 html_theme = "furo"
 html_title = "hybridsmm"

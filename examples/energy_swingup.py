@@ -52,6 +52,7 @@ from hybridsmm.control import (
     swing_up_policy,
 )
 from hybridsmm.data import sample_transitions, train_val_split
+from hybridsmm.experiments.artifacts import load_trained_model, save_trained_model
 from hybridsmm.protocol import SWING_UP_PRESETS
 from hybridsmm.training import Trainer, TrainingConfig
 
@@ -60,27 +61,40 @@ DT = 0.05
 
 def learned_model(system, args, out: Path):
     """A trained SMM-C: loaded from ``--load`` or fitted here (and saved)."""
-    model = hs.build_model("smmc", system)
     info = {}
     if args.load:
-        model.load_state_dict(torch.load(args.load, weights_only=True))
+        model = load_trained_model("smmc", system, args.load)
         info["loaded_from"] = str(args.load)
     else:
+        model = hs.build_model("smmc", system)
         data = sample_transitions(system, args.samples, seed=args.seed)
         train, val = train_val_split(data, 0.1, seed=args.seed)
-        cfg = TrainingConfig(epochs=args.epochs, patience=None, progress=None, seed=args.seed)
-        t0 = time.perf_counter()
+        cfg = TrainingConfig(
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            lr=args.lr,
+            patience=None,
+            progress=None,
+            seed=args.seed,
+        )
+        t0, c0 = time.perf_counter(), time.process_time()
         res = Trainer(model, cfg).fit(train, val)
         info = {
             "samples": args.samples,
             "epochs": args.epochs,
+            "batch_size": args.batch_size,
+            "lr": args.lr,
             "best_val_loss": res.best_val_loss,
             "train_s": time.perf_counter() - t0,
+            "train_cpu_s": time.process_time() - c0,
         }
         path = out / f"smmc_{system.name}.pt"
-        torch.save(model.state_dict(), path)
-        info["saved_to"] = str(path)
-        print(f"SMM-C: best validation loss {res.best_val_loss:.3e} ({info['train_s']:.0f} s)")
+        save_trained_model(model, path, kind="smmc", system=system)
+        info["saved_to"] = path.name
+        print(
+            f"SMM-C: best validation loss {res.best_val_loss:.3e} "
+            f"({info['train_cpu_s']:.0f} s of CPU on one thread)"
+        )
     for p in model.parameters():
         p.requires_grad_(False)
     return model, info
@@ -105,9 +119,11 @@ def main(argv=None):
     ap.add_argument("--system", default="furuta", choices=sorted(SWING_UP_PRESETS))
     ap.add_argument("--quick", action="store_true", help="tiny training (CI)")
     ap.add_argument("--out", default="example_output", help="output folder")
-    ap.add_argument("--load", default=None, help="state_dict of a trained SMM-C to reuse")
-    ap.add_argument("--samples", type=int, default=8192)
-    ap.add_argument("--epochs", type=int, default=800)
+    ap.add_argument("--load", default=None, help="a trained SMM-C (save_trained_model) to reuse")
+    ap.add_argument("--samples", type=int, default=2048, help="training transitions")
+    ap.add_argument("--epochs", type=int, default=300)
+    ap.add_argument("--batch-size", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=3e-3, help="learning rate (halved mid-run)")
     ap.add_argument("--seconds", type=float, default=15.0, help="rollout duration [s]")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)

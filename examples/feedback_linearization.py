@@ -6,7 +6,7 @@ joint friction that its URDF prior does not know (viscous 0.01 N·m·s/rad and s
 0.02 N·m, smoothing 0.2 rad/s). Four computed-torque controllers track the same sinusoidal
 reference on this true system (zero-order hold and RK4 at 0.01 s):
 
-* ``true``: the true model (M, C, V, B and the friction) -- the oracle;
+* ``true``: the true model (M, C, V, B and the friction): the oracle;
 * ``hybrid``: the URDF's M, V, B and a *learned* friction network
   (``from_urdf(..., dissipation="learned")``), fitted to transitions of the true system;
 * ``prior``: the URDF's M, V, B with no friction (what one has before learning);

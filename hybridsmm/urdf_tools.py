@@ -111,7 +111,7 @@ def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourd
     * the file exists and parses; joints reference existing links;
     * one kinematic tree: exactly one root link, no link with two parent joints, every
       link reachable from the root (no loops);
-    * every ``<inertial>`` is physical (see :func:`_check_inertial`: ``m > 0``, inertia
+    * every ``<inertial>`` is physical (``m > 0``, inertia
       positive semi-definite obeying the triangle inequality, or a massless placeholder);
     * at least one movable (revolute, continuous, prismatic) joint; no planar or floating
       joint; every movable joint has a non-zero axis and moves a subtree with mass (else

@@ -436,3 +436,41 @@ def test_feedback_linearization_results_show_what_the_page_claims():
     assert saved["samples"] == 4096 and saved["epochs"] == 300  # full size, not --quick
     rms = saved["rms_tracking_error_rad"]
     assert rms["true"] < rms["hybrid"] < rms["prior"] < rms["bbnn"], rms
+
+
+# ---------------------------------------------------------------------------- how-to pages
+def _run_blocks(rst: Path, names: list[str]) -> str:
+    """Run the named code blocks of ``rst`` in order, in one namespace; their output."""
+    namespace: dict = {"__name__": rst.stem}
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        for name in names:
+            exec(compile(_named_block(rst, name), name, "exec"), namespace)
+    return out.getvalue()
+
+
+def test_howto_own_data_runs():
+    """Logged arrays -> dataset -> trained model -> saved/loaded -> an LQR that balances
+    the true pendulum (a failed controller lets it fall: distance ~3)."""
+    torch.set_num_threads(1)
+    names = ["arrays", "trajectories", "train", "save-load", "lqr"]
+    lines = _run_blocks(DOCS / "howto_own_data.rst", [f"howto-own-data-{n}" for n in names])
+    lines = lines.splitlines()
+    assert lines[0] == "461 51"  # 512 transitions, 10 % for validation
+    assert lines[1] == "20 80"  # T = 20 steps, 4 x 20 transitions
+    assert float(lines[2].split()[3]) < 1e-2  # best validation loss
+    assert float(lines[3]) == 0.0  # the loaded model is the saved one
+    pendulum, arm = (float(w) for w in re.findall(r"(\d+\.\d+) rad", lines[4]))
+    assert pendulum < 0.02 and arm < 0.5, lines[4]  # from 0.2 rad off the upright
+
+
+def test_howto_friction_runs():
+    """A model trained on the friction variant is saved with it, refused for the paper
+    variant, and plans a swing-up that TVLQR tracks on the friction plant."""
+    torch.set_num_threads(1)
+    out = _run_blocks(DOCS / "howto_friction.rst", ["howto-friction-train", "howto-friction-plan"])
+    refusal, result = out.splitlines()
+    assert "variant 'friction' (asked: 'paper')" in refusal
+    status, learned, frictionless = result.split(" J = ")
+    assert status == "converged"
+    assert float(learned.split()[0]) < 0.1 and float(frictionless.split()[0]) < 0.1

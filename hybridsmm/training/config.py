@@ -67,7 +67,7 @@ class TrainingConfig:
         seed: seed of the shuffling generator.
         dtype: ``"float64"`` (default) or ``"float32"``: the dtype training runs in. The
             model must already have it (the trainer never converts a model in place; see
-            :func:`require_model_dtype`); the data are cast to it.
+            ``require_model_dtype``); the data are cast to it.
         integrator: ``"rk4"`` (paper), ``"euler"`` or ``"semi_implicit_euler"``.
         rollout_steps: ``H`` of the multi-step loss (trajectory data only; 1 = one-step).
         eval_batch_size: chunk size for validation passes (memory only).
