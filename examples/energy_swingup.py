@@ -1,4 +1,4 @@
-"""Energy-based swing-up with the energies of a learned SMM-C
+r"""Energy-based swing-up with the energies of a learned SMM-C
 ============================================================
 
 Swing-up and LQR balance of the true Furuta pendulum (or cart-pole), using the energies of
@@ -19,19 +19,47 @@ the first time after which ‖x − x_g‖ < 0.1 for good, the final error ‖x_
 saturation. Figure: ``energy_swingup_<system>.png``.
 
 Run: ``python examples/energy_swingup.py [--system furuta|cartpole] [--quick] [--out DIR]
-[--load MODEL.pt]``. ``--quick`` is the CI smoke test: its SMM-C trains for 2 epochs and
-cannot swing up, so its numbers mean nothing.
+[--load MODEL.pt]`` (``--load``: a model saved by
+:func:`~hybridsmm.experiments.artifacts.save_trained_model`, as this script saves its own).
+The default size (4096 transitions, 300 epochs, batch 64, learning rate 3e-3 halved at
+epoch 150) trains in about 4 minutes of one CPU core. ``--quick`` is the CI smoke test:
+its SMM-C trains for 2 epochs, so its numbers mean nothing.
 
 Results
 -------
 
-No full-size result is committed yet: the default run (8192 transitions, 800 epochs) takes
-about an hour on one core. A shorter run (``--samples 4096 --epochs 100``, best validation
-loss 0.68) is not enough: the true-model controller switches to LQR at 1.35 s and ends
-3e-6 from the goal, while the learned SMM-C's energies leave the pendulum about 1.6 rad
-from upright and the arm spinning (final error 30). A controller that fails is listed in
-the figure's legend, not dropped.
+A full-size run, regenerated with
+``python examples/energy_swingup.py --out docs/results/examples/energy_swingup`` (best
+validation loss 5.5e-3, 245 s of CPU): **the true-model controller swings up, the learned
+SMM-C's does not.** With the true model's energies the LQR takes over at 1.35 s, the state
+stays within 0.1 of the goal from 5.55 s and ends 3e-6 from it, without saturating. With
+the learned SMM-C's energies the pendulum is pumped too hard (the true energy error in the
+figure reaches +20 within 0.4 s and +30 before the first pass, against +3 for the
+reference), passes the upright with the arm far from its goal, the LQR never takes over, and the arm keeps spinning (final error 12, 4.7 %
+of the inputs saturated). A smaller run (2048 transitions, validation loss 1.0e-2) failed
+the same way.
+
+Why: the learned model's *dynamics* are good, its *energies* are not the robot's. At rest
+(``q̇ = 0``) the true pendulum's gravitational acceleration :math:`M^{-1}\nabla V` is
+±7.2 rad/s² at ±90°; the learned :math:`M^{-1}(\nabla V - \tilde F)` gives 6.2 to 8.0,
+close, but its :math:`M^{-1}\nabla V` alone gives −11.6 and +2.3: the network for the
+generalised force :math:`\tilde F(q, \dot q)` has absorbed part of gravity. The
+one-step loss only sees the sum, so a fully learned SMM-C's :math:`T + V` is not the
+energy to pump (along the reference swing-up its energy error starts at −46 where the
+true one is −14, in the same normalised units). The energy controller needs a potential
+that carries all of gravity: a known or residual potential (:doc:`/prior_knowledge`), or
+a force network constrained to vanish at rest. The figure shows both controllers on the
+true system; a controller that fails is drawn, not dropped.
+
+.. image:: /results/examples/energy_swingup/energy_swingup_furuta.png
+   :alt: pendulum and arm errors, true energy error and input of the energy swing-up with
+         the true model and with the learned SMM-C
+
+.. literalinclude:: /results/examples/energy_swingup/output.txt
+   :language: text
 """
+
+# sphinx_gallery_thumbnail_path = "results/examples/energy_swingup/energy_swingup_furuta.png"
 
 from __future__ import annotations
 
@@ -120,7 +148,7 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="tiny training (CI)")
     ap.add_argument("--out", default="example_output", help="output folder")
     ap.add_argument("--load", default=None, help="a trained SMM-C (save_trained_model) to reuse")
-    ap.add_argument("--samples", type=int, default=2048, help="training transitions")
+    ap.add_argument("--samples", type=int, default=4096, help="training transitions")
     ap.add_argument("--epochs", type=int, default=300)
     ap.add_argument("--batch-size", type=int, default=64)
     ap.add_argument("--lr", type=float, default=3e-3, help="learning rate (halved mid-run)")

@@ -74,7 +74,10 @@ def test_swingup_cli_records_the_variant(tmp_path, capsys):
 
     out = tmp_path / "r.json"
     argv = ["swingup", "--system", "cartpole", "--variant", "friction", "--grid", "tiny"]
-    assert cli.main([*argv, "--workers", "1", "--no-progress", "--json", str(out)]) == 0
+    png = tmp_path / "r.png"
+    extra = ["--workers", "1", "--no-progress", "--json", str(out), "--plot", str(png)]
+    assert cli.main([*argv, *extra]) == 0
     assert json.loads(capsys.readouterr().out.split("\nwrote")[0])["variant"] == "friction"
     res = json.loads(out.read_text())
     assert res["config"]["variant"] == "friction" and res["J"] < 1e-12
+    assert png.stat().st_size > 10_000

@@ -474,3 +474,17 @@ def test_howto_friction_runs():
     status, learned, frictionless = result.split(" J = ")
     assert status == "converged"
     assert float(learned.split()[0]) < 0.1 and float(frictionless.split()[0]) < 0.1
+
+
+def test_energy_swingup_results_show_what_the_page_claims():
+    """The committed full-size run: the true model's energies swing up and the LQR holds;
+    the learned SMM-C's, whose force network absorbed part of gravity, do not."""
+    import json
+
+    saved = json.loads((RESULTS / "energy_swingup" / "energy_swingup_furuta.json").read_text())
+    fit = saved["learned_model"]
+    assert (fit["samples"], fit["epochs"]) == (4096, 300)  # the full size, not --quick
+    assert fit["train_cpu_s"] < 600  # the default size trains in under 10 CPU minutes
+    true, learned = saved["results"]["true model"], saved["results"]["learned SMM-C"]
+    assert true["time_of_catch_s"] == pytest.approx(1.35) and true["final_distance"] < 1e-4
+    assert learned["time_of_catch_s"] is None and learned["final_distance"] > 1.0

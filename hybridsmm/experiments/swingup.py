@@ -217,7 +217,7 @@ def plot_swingup(result: dict, path: str | os.PathLike) -> Path:
     from ..systems import load
 
     cfg = result["config"]
-    system = load(cfg["system"])
+    system = load(cfg["system"], variant=cfg.get("variant", "paper"))
     names, angles = system.robot.joint_names, system.angle_mask
     nom = np.asarray(result["nominal"]["x"])
     dt = result["nominal"]["dt"]
@@ -247,9 +247,9 @@ def plot_swingup(result: dict, path: str | os.PathLike) -> Path:
     axes[nq - 1][1].set_xlabel("t [s]")
     axes[nq - 1][1].xaxis.set_tick_params(labelbottom=True)
     axes[0][0].legend()
-    fig.suptitle(
-        f"{cfg['system']} swing-up, model {cfg['model']}: J = {plotting.fmt(result.get('J'))}"
-    )
+    variant = cfg.get("variant", "paper")
+    plant = cfg["system"] if variant == "paper" else f"{cfg['system']} ({variant})"
+    fig.suptitle(f"{plant} swing-up, model {cfg['model']}: J = {plotting.fmt(result.get('J'))}")
     return plotting.save(fig, path)
 
 
