@@ -17,6 +17,7 @@ __all__ = [
     "DataError",
     "CheckpointError",
     "DifferentiabilityError",
+    "InvalidParameterError",
 ]
 
 
@@ -72,3 +73,8 @@ class CheckpointError(HybridSMMError, RuntimeError):
 class DifferentiabilityError(HybridSMMError, RuntimeError):
     """A derivative that a term cannot provide was requested (e.g. second derivatives of
     Pinocchio-backed terms, which are first-order differentiable only)."""
+
+
+class InvalidParameterError(HybridSMMError, ValueError):
+    """A parameter or option has a value outside its valid range, or values that
+    contradict each other (e.g. a lower bound above the upper bound)."""

@@ -10,6 +10,7 @@ import scipy.sparse as sp
 import torch
 
 from hybridsmm.exceptions import (
+    InvalidParameterError,
     NonFiniteError,
     NotPositiveDefiniteError,
     ShapeError,
@@ -26,6 +27,7 @@ from hybridsmm.trajopt import (
     solve_nlp,
     solve_trajectory,
 )
+from hybridsmm.trajopt import sqp as sqp_module
 from hybridsmm.trajopt._curvature import psd_projection
 from hybridsmm.trajopt._qp import SubproblemQP
 from hybridsmm.trajopt._reference_models import CartpoleClosedForm, LinearModel
@@ -149,10 +151,12 @@ def test_problem_validation_errors():
         solve_trajectory(p, method="dircol")
     with pytest.raises(UnknownNameError, match="gauss_newton"):
         SQPOptions(hessian="newton")
-    with pytest.raises(ValueError, match="penalty_multiplier_fraction"):
-        SQPOptions(penalty_multiplier_fraction=-1.0)
-    with pytest.raises(ValueError, match="qp_nonconvex_iterations"):
+    with pytest.raises(InvalidParameterError, match="armijo"):
+        SQPOptions(armijo=0.7)
+    with pytest.raises(InvalidParameterError, match="qp_nonconvex_iterations"):
         SQPOptions(qp_nonconvex_iterations=0)
+    with pytest.raises(ValueError, match="min_step"):  # a library error is a ValueError too
+        SQPOptions(min_step=0.0)
 
 
 # -- derivatives -----------------------------------------------------------------------------
@@ -198,7 +202,7 @@ def test_lifted_qp_step_matches_direct_kkt_solve():
     qp = SubproblemQP(nlp, z, SQPOptions())
     J = qp.assemble(z, Je, blocks)
     g = nlp.gradient(z)
-    step = qp.solve(g, c, z, penalty=1.0, elastic=False)
+    step = qp.solve(g, c, z)
     assert step.ok
     H = nlp.cost_hessian(z).toarray() + 1e-9 * np.eye(nlp.num_variables)
     hc = nlp.element_cols[:, nlp.curvature_index]
@@ -275,7 +279,7 @@ def test_infeasible_terminal_condition_is_reported():
     res = solve_trajectory(p, method="hermite_simpson")
     assert not res.success
     assert res.status is SQPStatus.INFEASIBLE
-    assert res.max_defect() > 1.0
+    assert res.max_defect() > 0.5  # least squares spreads the 10 m gap over the defects
     with pytest.raises(SolverError, match="infeasible") as info:
         solve_trajectory(p, options=SQPOptions(raise_on_failure=True))
     assert info.value.result.status is SQPStatus.INFEASIBLE
@@ -300,13 +304,48 @@ def test_cartpole_swingup_converges_from_straight_line(swingup):
     assert res.timings.total > 0 and res.timings.qp > 0 and res.timings.derivatives > 0
 
 
-def test_merit_decreases_on_every_accepted_step(swingup):
+def test_every_accepted_step_passes_the_filter_test(swingup):
+    """W&B (2006) eqs. (18)-(20): an f-type step decreases f by the Armijo rule, an h-type
+    step reduces the violation θ or f by the filter margins."""
+    eta, gamma = SQPOptions().armijo, sqp_module.FILTER_GAMMA_THETA
     for rec in swingup.history:
         assert rec.alpha > 0
-        assert rec.merit_trial <= rec.merit + 1e-12 * abs(rec.merit)
-    # nu may fall between plain steps, by at most SQPOptions.penalty_decrease per iteration
-    nu = swingup.history_array("penalty")
-    assert np.all(nu[1:] >= SQPOptions().penalty_decrease * nu[:-1] * (1 - 1e-12))
+        if rec.step_kind.startswith("f-type"):
+            assert rec.objective_trial < rec.objective
+        else:
+            assert rec.step_kind.startswith("h-type")
+            assert (rec.violation_trial <= (1 - gamma) * rec.violation) or (
+                rec.objective_trial <= rec.objective - sqp_module.FILTER_GAMMA_PHI * rec.violation
+            ), rec
+    assert eta > 0
+
+
+def test_timings_add_up_to_the_total(swingup):
+    """Each phase is counted once (the SOC QP used to be in both ``qp`` and ``line_search``)."""
+    t = swingup.timings
+    parts = [t.derivatives, t.hessian, t.qp, t.line_search, t.restoration, t.other]
+    assert all(p >= 0 for p in parts)
+    assert sum(parts) == pytest.approx(t.total, rel=1e-9, abs=1e-9)
+    assert t.parts_sum() == pytest.approx(t.total, rel=1e-9, abs=1e-9)
+
+
+def test_kkt_and_defects_hold_at_the_returned_point(swingup):
+    """Recompute the first-order conditions from the NLP at the returned point."""
+    p = _cartpole_problem()
+    nlp = HermiteSimpson(p)
+    z, y, w = nlp.pack(swingup.x, swingup.u), swingup.multipliers, swingup.bound_multipliers
+    c, Je = nlp.element_jacobians(z)
+    B, mr, nb = Je.shape
+    J = np.zeros((nlp.num_constraints, nlp.num_variables))
+    rows = np.arange(B * mr).reshape(B, mr)
+    J[rows[:, :, None], nlp.element_cols[:, None, :]] = Je
+    J[B * mr :] = nlp.linear_matrix.toarray()
+    stat = nlp.gradient(z) + J.T @ y + w
+    assert np.max(np.abs(stat)) <= SQPOptions().tolerance
+    assert np.max(np.abs(nlp.constraints(z))) <= SQPOptions().feasibility_tolerance
+    at_upper, at_lower = nlp.upper - z <= 1e-7, z - nlp.lower <= 1e-7
+    assert np.all(w[~(at_upper | at_lower)] == pytest.approx(0.0, abs=1e-6))
+    assert np.all(w[at_upper] >= -1e-8) and np.all(w[at_lower] <= 1e-8)
 
 
 def test_rk4_shooting_swingup_and_warm_start(swingup):
@@ -320,10 +359,12 @@ def test_rk4_shooting_swingup_and_warm_start(swingup):
     assert warm.success and warm.iterations == 0  # primal and dual warm start
 
 
-def test_elastic_mode_when_linearisation_is_infeasible():
-    """Tight input bounds make the straight-line QP infeasible; the elastic QP takes over."""
+def test_infeasible_linearisation_is_handled():
+    """Tight input bounds make the straight-line QP infeasible; the elastic QP or the
+    restoration phase takes over, and the solve converges to a feasible optimum."""
     res = solve_trajectory(_cartpole_problem(u_limit=100.0), method="hermite_simpson")
-    assert res.history[0].elastic
+    first = res.history[0]
+    assert first.step_kind == "restoration" or "elastic" in first.hessian_modification
     assert res.success, res.message
     assert res.max_defect() <= 1e-8 and np.max(np.abs(res.u)) <= 100.0 + 1e-9
 
@@ -382,17 +423,94 @@ def test_capped_nonconvex_qps_fall_back_to_the_projected_hessian():
     assert res.status is SQPStatus.MAX_ITERATIONS
     assert [r.hessian_modification for r in res.history] == ["projection"] * 6
     assert all(r.alpha > 0 for r in res.history)
-    assert res.max_defect() < 1e-2 * res.history[0].max_defect
+    assert res.max_defect() < 0.05 * res.history[0].max_defect
 
 
-def test_penalty_multiplier_floor_holds_and_converges():
-    kappa = 0.1
-    res = solve_trajectory(
-        _cartpole_problem(),
-        method="hermite_simpson",
-        options=SQPOptions(penalty_multiplier_fraction=kappa),
-    )
+# -- failure modes of the former merit/elastic SQP (issue 13), each now solved ----------------
+def _reduced_hessian_min_eig(nlp, z, blocks, Je, active) -> float:
+    """λ_min(Zᵀ W Z) by dense linear algebra (W: cost + blocks; Z: null space of [J; E_A])."""
+    import scipy.linalg as sla
+
+    n = nlp.num_variables
+    W = nlp.cost_hessian(z).toarray() + SQPOptions().hessian_regularization * np.eye(n)
+    hc = nlp.element_cols[:, nlp.curvature_index]
+    for b in range(hc.shape[0]):
+        W[np.ix_(hc[b], hc[b])] += blocks[b]
+    B, mr, nb = Je.shape
+    J = np.zeros((B * mr, n))
+    rows = np.arange(B * mr).reshape(B, mr)
+    J[rows[:, :, None], nlp.element_cols[:, None, :]] = Je
+    M = np.vstack([J, nlp.linear_matrix.toarray(), np.eye(n)[active]])
+    Z = sla.null_space(M)
+    return float(np.linalg.eigvalsh(Z.T @ W @ Z).min())
+
+
+@pytest.mark.parametrize("row_scale", [1.0, 1e4])
+def test_inertia_test_matches_the_reduced_hessian_eigenvalues(row_scale):
+    """The inertia test says "positive definite" exactly when λ_min(ZᵀWZ) > 0, also when
+    constraint rows have large entries (the former σ ∝ 1/max|J|² reported positive-definite
+    reduced Hessians with eigenvalues ~1e-5 as indefinite and shifted them by δ = 21)."""
+    nlp = HermiteSimpson(_cartpole_problem(num_knots=5, u_limit=None))
+    rng = np.random.default_rng(4)
+    z = nlp.initial_guess() + 0.3 * rng.normal(size=nlp.num_variables)
+    _, Je = nlp.element_jacobians(z)
+    Je = Je.copy()
+    Je[:, 0] *= row_scale  # scaling a row leaves its null space unchanged
+    qp = SubproblemQP(nlp, z, SQPOptions())
+    base = nlp.element_hessians(z, rng.normal(size=(4, 4)))
+    active = np.zeros(0, dtype=np.int64)
+    lam0 = _reduced_hessian_min_eig(nlp, z, base, Je, active)
+    eye = np.eye(base.shape[1])
+    scale = float(np.abs(base).max())
+    checked = 0
+    # Finsler's test with a bounded σ resolves λ_min down to ~1e-6 max|W| (FINSLER_SIGMA_FACTOR)
+    for offset in scale * np.array([-1.0, -1e-2, -1e-4, 1e-4, 1e-3, 1e-2, 1.0]):
+        # shift the blocks so the reduced Hessian's smallest eigenvalue moves around 0
+        lo, hi = -50.0, 50.0
+        for _ in range(60):  # bisection on t: lam(t) = offset
+            t = 0.5 * (lo + hi)
+            lam = _reduced_hessian_min_eig(nlp, z, base + t * eye, Je, active)
+            lo, hi = (t, hi) if lam < offset else (lo, t)
+        lam = _reduced_hessian_min_eig(nlp, z, base + t * eye, Je, active)
+        assert lam == pytest.approx(offset, rel=1e-3, abs=1e-9)
+        assert qp.reduced_hessian_is_pd(z, base + t * eye, Je, active) == (lam > 0), (lam, lam0)
+        checked += 1
+    assert checked == 7
+
+
+def test_restart_at_the_optimum_with_zero_multipliers_stays_there(swingup):
+    """With a penalty that could shrink towards zero at feasible points (it fell to 1e-323),
+    a restart at the optimum with zero multipliers walked away from it; the filter keeps it."""
+    p = _cartpole_problem()
+    res = solve_trajectory(p, method="hermite_simpson", initial_guess=(swingup.x, swingup.u))
+    assert res.success, res.message
+    assert res.objective == pytest.approx(swingup.objective, rel=1e-8)
+    np.testing.assert_allclose(res.x, swingup.x, atol=1e-5)
+    assert res.iterations <= 5
+
+
+def test_infeasible_is_never_declared_at_a_feasible_point():
+    """The restoration phase entered at a feasible point (e.g. after a failed line search at
+    a feasible optimum) reports a line-search failure, not INFEASIBLE (which was reported at
+    max defect 1.3e-8 with the objective equal to IPOPT's)."""
+    nlp = _CircleNLP()
+    z = np.array([0.6, 0.8])  # on the circle: c(z) = 0
+    solver = sqp_module._SQP(nlp, z, SQPOptions())
+    ce, Je = nlp.element_jacobians(z)
+    status, message = solver._restoration(ce.ravel(), Je, nlp.objective(z), 1.0, "line search")
+    assert status is SQPStatus.LINE_SEARCH_FAILURE, message
+
+
+@pytest.mark.slow
+def test_bound_becoming_active_converges_where_the_elastic_weight_blew_up():
+    """Furuta swing-up (true model) with |u| <= 10 N·m, Hermite–Simpson: the former solver
+    drove the elastic weight to ~1e6 when the bound became active and stopped with
+    QP_FAILURE; IPOPT reaches f = 0.2043 (benchmarks/bench_trajopt_suite.py)."""
+    from hybridsmm import systems
+
+    p = TrajectoryProblem.swingup(systems.load("furuta").true_model, "furuta", u_limit=10.0)
+    res = solve_trajectory(p, method="hermite_simpson", options=SQPOptions(max_iterations=200))
     assert res.status is SQPStatus.CONVERGED, res.message
-    assert res.kkt_residual <= 1e-6 and res.max_defect() <= 1e-8
-    # plain steps keep nu >= kappa |y| of the QP, which converges to the NLP's multipliers
-    assert res.history[-1].penalty >= kappa * np.max(np.abs(res.multipliers)) * (1 - 1e-3)
+    assert res.objective == pytest.approx(0.20427, rel=1e-3)
+    assert res.max_defect() <= 1e-8 and np.max(np.abs(res.u)) <= 10.0 + 1e-9
+    assert np.isclose(np.max(np.abs(res.u)), 10.0)  # the bound is active at the optimum

@@ -9,7 +9,6 @@ Typical use::
 """
 
 from .nlp import (
-    ElasticMode,
     HessianApproximation,
     IterationRecord,
     SQPOptions,
@@ -40,5 +39,4 @@ __all__ = [
     "SQPTimings",
     "IterationRecord",
     "HessianApproximation",
-    "ElasticMode",
 ]

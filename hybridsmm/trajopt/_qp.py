@@ -8,14 +8,18 @@ At an iterate :math:`z` the *plain* QP in the step :math:`d` is
     \ell - z \le d \le u - z,
 
 the bounds being identity rows of ProxQP's ``C`` (its sparse backend has no box). The
-*elastic* QP relaxes the rows ``E = nlp.elastic_rows`` (default: all) with free slacks,
-:math:`J_E d - s = -c_E`, and adds :math:`\tfrac{\rho}{2}\|s\|^2` to the cost, with
-:math:`\rho = \min(10^8, \nu / \max(\|c\|_\infty, 10^{-2}))` so that its multipliers
-:math:`y = \rho s` stay of the order of the ℓ1 merit's penalty ν. It is feasible for any
-``c``. The exact ℓ1 elastic QP (:math:`p, q \ge 0`, cost :math:`\nu 1^\top(p + q)`) was
-measured first: its ``2m`` slack bounds are nearly all active, and ProxQP took 40–4500
-iterations and 0.3–18 s per QP on the N = 51 cartpole (the quadratic version: 2–10
-iterations, about a plain QP's cost). The merit stays the exact ℓ1 one.
+*restoration* QP (the SQP's feasibility restoration, :mod:`hybridsmm.trajopt.sqp`) drops the
+objective and relaxes the rows ``E = nlp.elastic_rows`` (default: all) with free slacks,
+
+.. math::
+
+    \min_{d, s} \tfrac12 \|s\|^2 + \tfrac{\zeta}{2} \|d\|^2 \quad\text{s.t.}\quad
+    J_E d - s = -c_E,\quad J_{\bar E} d = -c_{\bar E},\quad \ell - z \le d \le u - z,
+
+a Levenberg–Marquardt step on :math:`\tfrac12\|c\|^2`, feasible for any ``c``. (Slacks with
+an exact ℓ1 cost, :math:`p, q \ge 0`, were measured first: their ``2m`` bounds are nearly
+all active and ProxQP took 40–4500 iterations per QP on the N = 51 cartpole; the quadratic
+slacks cost about a plain QP.)
 
 **Lifting.** ProxQP factorises its KKT matrix with the primal block first. When element
 Hessian blocks overlap (Hermite–Simpson: segment ``k`` couples knots ``k`` and ``k+1``), ``H``
@@ -41,9 +45,17 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from .nlp import ElasticMode, SQPOptions, StructuredNLP
+from .nlp import SQPOptions, StructuredNLP
 
 __all__: list[str] = []
+
+#: σ / (1 + max|H|) of the Finsler test H + σ ÂᵀÂ ≻ 0 (Â: the constraint rows scaled to unit
+#: 2-norm, which leaves their null space unchanged). Finsler's lemma (Debreu 1952): Zᵀ H Z ≻ 0
+#: iff H + σ ÂᵀÂ ≻ 0 for all σ above a threshold σ* ≲ ‖H‖² / (λ_min(ZᵀHZ) σ_min(Â)²); this
+#: factor covers λ_min(ZᵀHZ) down to ~1e-6 ‖H‖ while the Cholesky factor's condition number
+#: (~ σ / λ_min) stays below ~1e12. A σ tied to 1/max|J|² instead (the former rule) shrank
+#: with large Jacobian entries and reported positive-definite reduced Hessians as indefinite.
+FINSLER_SIGMA_FACTOR = 1e6
 
 
 class SparsePattern:
@@ -167,7 +179,10 @@ class SubproblemQP:
         ec = nlp.element_cols
         ro = np.broadcast_to(ec[:, :, None], (B, nb, nb))
         co = np.broadcast_to(ec[:, None, :], (B, nb, nb))
-        AtA = (nlp.linear_matrix.T @ nlp.linear_matrix).tocoo()
+        lin_rows = sp.csr_matrix(nlp.linear_matrix)
+        row_norm = np.sqrt(np.asarray(lin_rows.multiply(lin_rows).sum(axis=1)).ravel())
+        lin_unit = sp.diags(1.0 / np.where(row_norm > 0, row_norm, 1.0)) @ lin_rows
+        AtA = (lin_unit.T @ lin_unit).tocoo()
         self._AtA = AtA.data
         krows = np.r_[cost.row, ro.ravel(), AtA.row, np.arange(n)]
         kcols = np.r_[cost.col, co.ravel(), AtA.col, np.arange(n)]
@@ -198,15 +213,22 @@ class SubproblemQP:
         self._hv = np.r_[cost, blk, np.full(self.nl, self.options.hessian_regularization)]
         return self._J.matrix(jv)
 
+    def hessian_scale(self) -> float:
+        """max |H| of the last assembled QP Hessian."""
+        return float(np.max(np.abs(self._hv), initial=0.0))
+
     def reduced_hessian_is_pd(
         self, z: np.ndarray, blocks: np.ndarray, element_jac: np.ndarray, active: np.ndarray
     ) -> bool:
         r"""Whether :math:`H` is positive definite on the null space of the constraints and
-        the active bounds (the QP is then strictly convex there), by Finsler's lemma: for a
-        large :math:`\sigma`, :math:`H + \sigma M^\top M` is PD iff it holds. ``M^T M`` is
-        a sum of element blocks :math:`J_b^\top J_b` (rows of an element touch only its
-        variables), so ``K`` is assembled on a fixed pattern and tested by a Cholesky
-        factorisation (banded when the variable layout is, as for trajectories).
+        the active bounds (the QP is then strictly convex there), by Finsler's lemma:
+        :math:`Z^\top H Z \succ 0` iff :math:`K = H + \sigma \hat M^\top \hat M \succ 0`
+        for :math:`\sigma` large enough, :math:`\hat M` being the constraint rows scaled to
+        unit 2-norm (same null space) and :math:`\sigma` = ``FINSLER_SIGMA_FACTOR``
+        :math:`(1 + \max|H|)`, so the test does not depend on how the rows are scaled.
+        ``M^T M`` is a sum of element blocks :math:`\hat J_b^\top \hat J_b` (rows of an
+        element touch only its variables), so ``K`` is assembled on a fixed pattern and tested
+        by a Cholesky factorisation (banded when the variable layout is, as for trajectories).
 
         Args:
             z: iterate; blocks: ``(B, nh, nh)`` element blocks; element_jac: ``(B, mr, nb)``;
@@ -217,9 +239,10 @@ class SubproblemQP:
         Hmax = max(
             float(np.max(np.abs(blocks), initial=0.0)), float(np.max(np.abs(cost), initial=0.0))
         )
-        Jmax = max(float(np.max(np.abs(element_jac), initial=0.0)), 1.0)
-        sigma = 1e4 * (1.0 + Hmax) / Jmax**2
-        Kb = sigma * np.einsum("kri,krj->kij", element_jac, element_jac)
+        sigma = FINSLER_SIGMA_FACTOR * (1.0 + Hmax)
+        norms = np.sqrt(np.einsum("krj,krj->kr", element_jac, element_jac))
+        Jn = element_jac / np.where(norms > 0.0, norms, 1.0)[:, :, None]
+        Kb = sigma * np.einsum("kri,krj->kij", Jn, Jn)
         ci = self._curv_pos
         Kb[:, ci[:, None], ci[None, :]] += blocks
         diag = np.full(n, self.options.hessian_regularization)
@@ -255,28 +278,46 @@ class SubproblemQP:
         g: np.ndarray,
         c: np.ndarray,
         z: np.ndarray,
-        penalty: float,
-        elastic: bool,
         max_iterations: int | None = None,
     ) -> QPStep:
-        """Solve the plain or elastic QP at ``z`` with gradient ``g`` and constraints ``c``
+        """Solve the plain QP at ``z`` with gradient ``g`` and constraints ``c``
         (at most ``max_iterations`` ProxQP iterations, default ``qp_max_iterations``)."""
-        self._max_iter = min(
-            self.options.qp_max_iterations, max_iterations or self.options.qp_max_iterations
-        )
-        me, nlp, nc = self.me, self._nlp, self._src.size
-        lo = nlp.lower[self.bounded] - z[self.bounded]
-        hi = nlp.upper[self.bounded] - z[self.bounded]
-        g = np.r_[g, np.zeros(nc)]
-        if elastic:
-            rho = min(1e8, penalty / max(float(np.max(np.abs(c), initial=0.0)), 1e-2))
-            H = self._H[True].matrix(np.r_[self._hv, np.full(me, rho)])
-            A = self._A[True].matrix(np.r_[self._av, -np.ones(me)])
-            g = np.r_[g, np.zeros(me)]
-        else:
-            H, A = self._H[False].matrix(self._hv), self._A[False].matrix(self._av)
-        self._last = dict(H=H, g=g, A=A, C=self._C[elastic], l=lo, u=hi, elastic=elastic)
+        self._set_budget(max_iterations)
+        lo, hi = self._box(z)
+        g = np.r_[g, np.zeros(self._src.size)]
+        H, A = self._H[False].matrix(self._hv), self._A[False].matrix(self._av)
+        self._last = dict(H=H, g=g, A=A, C=self._C[False], l=lo, u=hi, elastic=False)
         return self._run(self._lifted_rhs(-c), update_all=True)
+
+    def solve_elastic(self, g: np.ndarray, c: np.ndarray, z: np.ndarray, rho: float) -> QPStep:
+        r"""Solve the elastic QP: the plain QP's objective plus :math:`\tfrac{\rho}{2}\|s\|^2`
+        with slacks on the rows ``E`` (:math:`J_E d - s = -c_E`); feasible for any ``c``."""
+        return self._solve_relaxed(self._hv, np.r_[g, np.zeros(self._src.size)], c, z, rho)
+
+    def solve_restoration(self, c: np.ndarray, z: np.ndarray, zeta: float) -> QPStep:
+        r"""Solve the restoration QP (module docstring) at ``z`` with proximal weight
+        :math:`\zeta > 0`; ``QPStep.y`` are the multipliers of :math:`J d - s = -c`."""
+        hv = np.zeros_like(self._hv)
+        hv[-self.nl :] = zeta  # the diagonal entries come last in the Hessian pattern
+        return self._solve_relaxed(hv, np.zeros(self.nl), c, z, 1.0)
+
+    def _solve_relaxed(self, hv, g, c, z, slack_weight: float) -> QPStep:
+        self._set_budget(None)
+        lo, hi = self._box(z)
+        me = self.me
+        H = self._H[True].matrix(np.r_[hv, np.full(me, slack_weight)])
+        A = self._A[True].matrix(np.r_[self._av, -np.ones(me)])
+        g = np.r_[g, np.zeros(me)]
+        self._last = dict(H=H, g=g, A=A, C=self._C[True], l=lo, u=hi, elastic=True)
+        return self._run(self._lifted_rhs(-c), update_all=True)
+
+    def _set_budget(self, max_iterations: int | None) -> None:
+        cap = self.options.qp_max_iterations
+        self._max_iter = min(cap, max_iterations or cap)
+
+    def _box(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        nlp = self._nlp
+        return nlp.lower[self.bounded] - z[self.bounded], nlp.upper[self.bounded] - z[self.bounded]
 
     def resolve(self, rhs: np.ndarray) -> QPStep:
         """Re-solve the last QP with a new right-hand side ``J d = rhs`` (SOC)."""
@@ -298,7 +339,7 @@ class SubproblemQP:
         return qp
 
     def _run(self, b: np.ndarray, update_all: bool) -> QPStep:
-        last, opts = self._last, self.options
+        last = self._last
         elastic = last["elastic"]
         qp = self._qp[elastic]
         for attempt in range(2 if self.options.qp_cold_retry else 1):
@@ -330,8 +371,8 @@ class SubproblemQP:
                 if ok
                 else proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
             )
-            if ok or (not elastic and opts.elastic is ElasticMode.AUTO):
-                break  # on failure in AUTO mode the caller switches to the elastic QP
+            if ok:
+                break
         curvature = self.curvature(res.x[: self.n])
         w = np.zeros(self.n)
         w[self.bounded] = res.z[: self.bounded.size]

@@ -24,13 +24,12 @@ from typing import TypeVar
 import numpy as np
 import scipy.sparse as sp
 
-from ..exceptions import UnknownNameError
+from ..exceptions import InvalidParameterError, UnknownNameError
 
 __all__ = [
     "StructuredNLP",
     "SQPStatus",
     "HessianApproximation",
-    "ElasticMode",
     "SQPOptions",
     "IterationRecord",
     "SQPTimings",
@@ -64,7 +63,7 @@ class StructuredNLP(ABC):
         curvature_index: ``(nh,)`` positions within ``element_cols`` of the variables in
             which the element is nonlinear (its Hessian lives there). Default: all.
         linear_matrix: ``(m_lin, n)`` sparse ``A``; linear_rhs: ``(m_lin,)`` ``a``.
-        elastic_rows: rows the elastic QP relaxes with ℓ1 slacks (default all; an NLP
+        elastic_rows: rows the restoration QP relaxes with slacks (default all; an NLP
             whose other rows are always linearly feasible may list fewer).
     """
 
@@ -82,7 +81,7 @@ class StructuredNLP(ABC):
 
     @property
     def elastic_rows(self) -> np.ndarray:
-        """Rows of the constraint vector that the elastic QP may relax (default: all)."""
+        """Rows of the constraint vector that the restoration QP may relax (default: all)."""
         return np.arange(self.num_constraints)
 
     @property
@@ -132,7 +131,18 @@ class StructuredNLP(ABC):
 
 
 class SQPStatus(enum.Enum):
-    """How an SQP run ended; only ``CONVERGED`` is a success."""
+    r"""How an SQP run ended; only ``CONVERGED`` is a success.
+
+    * ``CONVERGED``: KKT residual ≤ ``tolerance`` and max defect ≤ ``feasibility_tolerance``.
+    * ``MAX_ITERATIONS``: ``max_iterations`` (SQP and restoration iterations) reached.
+    * ``INFEASIBLE``: the restoration phase stopped at a stationary point of the constraint
+      violation :math:`\tfrac12\|c\|^2` on the bounds with :math:`\|c\|_\infty` above
+      tolerance: the constraints are (locally) infeasible. Never reported at a feasible point.
+    * ``LINE_SEARCH_FAILURE``: the restoration phase could not reduce the violation although
+      the point is not stationary for it (numerical trouble: bad scaling, NaN regions).
+    * ``QP_FAILURE``: ProxQP failed on a convex subproblem (the restoration QP or a plain QP
+      on PSD-projected curvature).
+    """
 
     CONVERGED = "converged"
     MAX_ITERATIONS = "max_iterations"
@@ -145,10 +155,10 @@ class HessianApproximation(enum.Enum):
     """Curvature of the constraints in the QP Hessian (the cost Hessian is always exact).
 
     * ``EXACT``: exact element Hessians of :math:`y^\\top c` (torch second derivatives),
-      shifted by :math:`\\delta I` per element (IPOPT-style inertia correction) until the
+      shifted by :math:`\\delta I` per element (IPOPT's inertia correction) until the
       Hessian is positive definite on the null space of the constraints and active bounds;
-      projected onto the PSD cone when the QP fails, its step does not descend, or the
-      elastic QP is needed. Quadratic local convergence.
+      projected onto the PSD cone when the shift would exceed ``SHIFT_MAX`` or the QP fails.
+      Quadratic local convergence.
     * ``BFGS``: damped (Powell) BFGS per element on the element Lagrangian gradients
       (partitioned quasi-Newton); needs first derivatives only.
     * ``GAUSS_NEWTON``: no constraint curvature (linear convergence).
@@ -159,52 +169,19 @@ class HessianApproximation(enum.Enum):
     GAUSS_NEWTON = "gauss_newton"
 
 
-class ElasticMode(enum.Enum):
-    r"""When to solve the elastic QP, whose linearised equalities carry free slacks
-    :math:`J d + c = s` penalised by :math:`\tfrac{\rho}{2}\|s\|^2` (always feasible; see
-    :mod:`hybridsmm.trajopt._qp` for why not an ℓ1 slack penalty).
-
-    * ``AUTO``: every iteration tries the plain QP first and solves the elastic one when the
-      plain one fails (infeasible linearisation); the elastic QP is stiffened (ν times
-      ``penalty_growth``) until its step descends on the merit.
-    * ``ALWAYS``: elastic QP every iteration. ``NEVER``: plain QP only.
-    """
-
-    AUTO = "auto"
-    ALWAYS = "always"
-    NEVER = "never"
-
-
 @dataclass
 class SQPOptions:
     """Options of :func:`hybridsmm.trajopt.solve_nlp`.
 
     Attributes:
-        max_iterations: SQP iterations.
+        max_iterations: SQP iterations, restoration iterations included.
         tolerance: on the KKT residual (max of stationarity and complementarity, ∞-norm).
         feasibility_tolerance: on the constraint violation (∞-norm).
         hessian: a :class:`HessianApproximation` or its string value.
-        elastic: an :class:`ElasticMode` or its string value.
-        penalty_init, penalty_max, penalty_growth: ℓ1 merit penalty ν; its start, cap, and
-            the factor it grows by while elastic steps do not descend or hardly reduce the
-            linearised infeasibility.
-        penalty_decrease: on a plain-QP step ν is reset to the Byrd–Nocedal value the step
-            needs, but may fall by at most this factor per iteration (``1`` keeps ν
-            monotone, the classic rule). A ν far above the multipliers weights constraint
-            curvature that the QP (weighted by the multipliers) does not model; on the true
-            Furuta swing-up (cost ~0.2, ``|y| ~ 0.1``) the monotone ν = 10 accepted only
-            steps of length ~1e-4 for 150 iterations, and even ν ≥ ``|y|`` stalled, while
-            0.01 converges in ~20 iterations. Elastic steps keep ν monotone.
-        penalty_multiplier_fraction: κ; on plain-QP steps ν is kept at or above
-            κ·‖y‖∞ of the QP's multipliers (0: no such floor, the default). With no floor
-            ν can fall far below the multipliers and accept steps that raise the
-            infeasibility. Measured (true models, straight-line guess, iterations for
-            cartpole/furuta/acrobot RK4 shooting; Hermite–Simpson): κ = 0: 12/21/13;
-            15/21/12. κ = 0.01: 10/22/13; 8/26/32. κ = 0.1: 7/44/22; 8/54/94. No value wins
-            everywhere, so the default keeps the floor off.
-        armijo: sufficient-decrease constant; backtrack: step shrink factor;
-            min_step: smallest step length before ``LINE_SEARCH_FAILURE``.
-        second_order_correction: try one SOC step when the full step is rejected.
+        armijo: η, the sufficient-decrease constant of the filter's f-type steps (W&B eq.
+            (20)) and of the restoration line search; backtrack: step shrink factor;
+            min_step: smallest step length tried (the filter's own α_min may be larger).
+        second_order_correction: try one SOC step when the full step raises the violation.
         hessian_regularization: added to the QP Hessian diagonal.
         qp_tolerance: ProxQP ``eps_abs``; qp_max_iterations: ProxQP ``max_iter`` and
             ``max_iter_in`` (bounds the work of one QP).
@@ -215,21 +192,22 @@ class SQPOptions:
             ``max_iter_in``; the reported inner-iteration count can be higher) for a QP on the
             exact or shifted Hessian, which is not known to be convex on its whole feasible
             set; past it the QP is re-solved with PSD-projected blocks (BFGS and
-            Gauss–Newton QPs are convex and get ``qp_max_iterations``). On the cartpole swing-up one such QP ran
-            538 iterations (166 ms, 70 % of the solve) to fail; with 20 it fails in 29 ms.
+            Gauss–Newton QPs are convex and get ``qp_max_iterations``). On the cartpole
+            swing-up one such QP ran 538 iterations (166 ms, 70 % of the solve) to fail;
+            with 20 it fails in 29 ms.
         raise_on_failure: raise :class:`~hybridsmm.exceptions.SolverError` unless converged.
+
+    The globalisation's own constants (filter, inertia correction, restoration) are named
+    and cited in :mod:`hybridsmm.trajopt.sqp`.
+
+    Raises:
+        InvalidParameterError: for a value out of its range.
     """
 
     max_iterations: int = 100
     tolerance: float = 1e-6
     feasibility_tolerance: float = 1e-8
     hessian: HessianApproximation | str = HessianApproximation.EXACT
-    elastic: ElasticMode | str = ElasticMode.AUTO
-    penalty_init: float = 10.0
-    penalty_max: float = 1e8
-    penalty_growth: float = 10.0
-    penalty_decrease: float = 0.01
-    penalty_multiplier_fraction: float = 0.0
     armijo: float = 1e-4
     backtrack: float = 0.5
     min_step: float = 1e-8
@@ -244,38 +222,40 @@ class SQPOptions:
 
     def __post_init__(self) -> None:
         self.hessian = parse_enum(HessianApproximation, self.hessian, "hessian approximation")
-        self.elastic = parse_enum(ElasticMode, self.elastic, "elastic mode")
-        for name in ("tolerance", "feasibility_tolerance", "penalty_init", "qp_tolerance"):
+        for name in ("tolerance", "feasibility_tolerance", "qp_tolerance", "min_step"):
             if not getattr(self, name) > 0:
-                raise ValueError(f"SQPOptions.{name} must be > 0, got {getattr(self, name)}")
-        if not 0 < self.penalty_decrease <= 1:
-            raise ValueError(f"need 0 < penalty_decrease <= 1, got {self.penalty_decrease}")
-        if not 0 <= self.penalty_multiplier_fraction < float("inf"):
-            raise ValueError(
-                "need a finite penalty_multiplier_fraction >= 0, got "
-                f"{self.penalty_multiplier_fraction}"
-            )
+                raise InvalidParameterError(
+                    f"SQPOptions.{name} must be > 0, got {getattr(self, name)}"
+                )
         if self.qp_nonconvex_iterations < 1 or self.qp_max_iterations < 1:
-            raise ValueError("qp_nonconvex_iterations and qp_max_iterations must be >= 1")
+            raise InvalidParameterError(
+                "qp_nonconvex_iterations and qp_max_iterations must be >= 1, got "
+                f"{self.qp_nonconvex_iterations} and {self.qp_max_iterations}"
+            )
+        if self.max_iterations < 0:
+            raise InvalidParameterError(f"max_iterations must be >= 0, got {self.max_iterations}")
         if not 0 < self.backtrack < 1 or not 0 < self.armijo < 0.5:
-            raise ValueError(
+            raise InvalidParameterError(
                 f"need 0 < backtrack < 1 and 0 < armijo < 0.5, got {self.backtrack}, {self.armijo}"
             )
 
 
 @dataclass(frozen=True)
 class IterationRecord:
-    """One SQP iteration, measured at its start point ``z_k`` and its accepted step.
+    """One SQP or restoration iteration, measured at its start point ``z_k`` and its step.
 
     Attributes:
         objective: :math:`f(z_k)`; max_defect: :math:`\\|c(z_k)\\|_\\infty`;
-        kkt: KKT residual at ``z_k``; step_norm: :math:`\\|\\alpha d\\|_\\infty`;
-        merit, merit_trial: :math:`\\phi_\\nu` at ``z_k`` and at the accepted point (same ν);
-        alpha: accepted step length; penalty: ν; elastic: the elastic QP was used;
-        slack: ℓ1 norm of the elastic slacks; qp_iterations: ProxQP iterations;
-        hessian_modification: ``""`` (exact Hessian used as is), ``"shift"`` (element
-            blocks shifted by δI) or ``"projection"`` (blocks projected onto the PSD cone),
-            see :class:`HessianApproximation`.
+        kkt: KKT residual at ``z_k`` (for restoration steps: at the last SQP point);
+        step_norm: :math:`\\|z_{k+1} - z_k\\|_\\infty`;
+        violation: :math:`\\theta_k = \\|c(z_k)\\|_1`; objective_trial, violation_trial:
+        :math:`f` and :math:`\\theta` at the accepted point; alpha: accepted step length;
+        step_kind: ``"f-type"`` (Armijo decrease of f), ``"h-type"`` (filter acceptance by θ
+        or f), either with ``" soc"`` (second-order correction), or ``"restoration"``;
+        qp_iterations: ProxQP iterations; hessian_modification: ``""`` (exact Hessian used
+        as is), ``"shift"`` (element blocks shifted by δI, δ = ``hessian_shift``) or
+        ``"projection"`` (blocks projected onto the PSD cone), see
+        :class:`HessianApproximation`.
     """
 
     iteration: int
@@ -283,25 +263,48 @@ class IterationRecord:
     max_defect: float
     kkt: float
     step_norm: float
-    merit: float
-    merit_trial: float
+    violation: float
+    objective_trial: float
+    violation_trial: float
     alpha: float
-    penalty: float
-    elastic: bool
-    slack: float
+    step_kind: str
     qp_iterations: int
     hessian_modification: str = ""
+    hessian_shift: float = 0.0
 
 
 @dataclass
 class SQPTimings:
-    """Wall-clock seconds spent in each part of the solve."""
+    """Wall-clock seconds per phase of the solve; each second is counted in exactly one
+    phase (the innermost running one), so the phases add up to ``total``.
+
+    Attributes:
+        derivatives: constraint values, Jacobians, gradient (incl. re-evaluations after
+            restoration steps); hessian: curvature blocks, QP matrix assembly, the inertia
+            test and convexification; qp: ProxQP solves (plain, second-order correction and
+            restoration QPs); line_search: trial-point evaluations of the filter line search;
+            restoration: trial points and bookkeeping of the restoration phase; other:
+            the rest (KKT test, records, result); total: the whole solve.
+    """
 
     derivatives: float = 0.0
     hessian: float = 0.0
     qp: float = 0.0
     line_search: float = 0.0
+    restoration: float = 0.0
+    other: float = 0.0
     total: float = 0.0
+
+    def parts_sum(self) -> float:
+        """Sum of the phases (equals ``total`` up to rounding)."""
+        return (
+            self.derivatives
+            + self.hessian
+            + self.qp
+            + self.line_search
+            + self.restoration
+            + self.other
+        )
 
 
 @dataclass
