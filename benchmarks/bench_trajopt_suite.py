@@ -318,7 +318,23 @@ def main(argv: list[str] | None = None) -> dict:
         default=None,
         help="take IPOPT's results from this earlier --json (same NLPs) instead of re-solving",
     )
+    ap.add_argument(
+        "--combine",
+        nargs=2,
+        type=Path,
+        metavar=("OURS_JSON", "IPOPT_JSON"),
+        help="no solving: summarise OURS_JSON's records with IPOPT's from IPOPT_JSON",
+    )
     args = ap.parse_args(argv)
+    if args.combine:
+        out = combine(*args.combine)
+        for r in out["records"]:
+            if r["note"]:
+                print(f"{r['system']:16s} {r['method']:16s} {r['case']:9s} {r['note']}")
+        print(out["summary"]["line"])
+        if args.json is not None:
+            args.json.write_text(json.dumps(out, indent=1))
+        return out["summary"]
     import casadi as ca
 
     torch.set_num_threads(1)
@@ -360,29 +376,9 @@ def main(argv: list[str] | None = None) -> dict:
                     if r is not None and "z" in r:
                         x, u = nlp.unpack(r.pop("z"))
                         r["plan_error"] = reintegration_error(problem, method, x, u)
-                note = []
-                o, p = rec["ours"], rec.get("ipopt")
-                ref_err = p["plan_error"] if p and p["converged"] else np.inf
-                if o["converged"] and (
-                    o["plan_error"] > SPURIOUS_ERROR
-                    or o["plan_error"] > SPURIOUS_RATIO * max(ref_err, 1e-3)
-                ):
-                    note.append("SPURIOUS")
-                if p and p["converged"] and p["plan_error"] > SPURIOUS_ERROR:
-                    note.append("ipopt-SPURIOUS")
-                if p and o["converged"] and p["converged"]:
-                    same = abs(o["objective"] - p["objective"]) <= SAME_OPTIMUM_RTOL * (
-                        1.0 + abs(p["objective"])
-                    )
-                    rec["same_optimum"] = bool(same)
-                    if not same:
-                        note.append(f"df={o['objective'] - p['objective']:+.3g}")
-                if p and p["converged"] and o["status"] == "infeasible":
-                    note.append("INFEASIBLE-BUT-IPOPT-SOLVED")
-                if o["timings_exceed_total"]:
-                    note.append("timings>total")
-                rec["note"] = " ".join(note)
+                annotate(rec)
                 records.append(rec)
+                o, p = rec["ours"], rec.get("ipopt")
                 ip = (
                     f"{p['status'][:16]:>16s} {p['objective']:12.5g} {p['iterations']:4d} "
                     f"{p['wall_s']:7.3f} {p['plan_error']:8.1e}"
@@ -409,6 +405,46 @@ def main(argv: list[str] | None = None) -> dict:
         args.json.write_text(json.dumps(out, indent=1))
         print(f"wrote {args.json}")
     return summary
+
+
+def annotate(rec: dict) -> None:
+    """Set ``rec["note"]`` (spurious plans, different optima, wrong INFEASIBLE, timings)."""
+    note = []
+    o, p = rec["ours"], rec.get("ipopt")
+    ref_err = p["plan_error"] if p and p["converged"] else np.inf
+    if o["converged"] and (
+        o["plan_error"] > SPURIOUS_ERROR or o["plan_error"] > SPURIOUS_RATIO * max(ref_err, 1e-3)
+    ):
+        note.append("SPURIOUS")
+    if p and p["converged"] and p["plan_error"] > SPURIOUS_ERROR:
+        note.append("ipopt-SPURIOUS")
+    rec.pop("same_optimum", None)
+    if p and o["converged"] and p["converged"]:
+        tol = SAME_OPTIMUM_RTOL * (1.0 + abs(p["objective"]))
+        rec["same_optimum"] = bool(abs(o["objective"] - p["objective"]) <= tol)
+        if not rec["same_optimum"]:
+            note.append(f"df={o['objective'] - p['objective']:+.3g}")
+    if p and p["converged"] and o["status"] == "infeasible":
+        note.append("INFEASIBLE-BUT-IPOPT-SOLVED")
+    if o["timings_exceed_total"]:
+        note.append("timings>total")
+    rec["note"] = " ".join(note)
+
+
+def combine(ours_json: Path, ipopt_json: Path) -> dict:
+    """Summary of the records of ``ours_json`` with IPOPT's results from ``ipopt_json``."""
+    cached = {
+        (r["system"], r["method"], r["case"]): r["ipopt"]
+        for r in json.loads(ipopt_json.read_text())["records"]
+        if "ipopt" in r
+    }
+    records = json.loads(ours_json.read_text())["records"]
+    for rec in records:
+        key = (rec["system"], rec["method"], rec["case"])
+        if key in cached:
+            rec["ipopt"] = dict(cached[key], reused=True)
+        annotate(rec)
+    return dict(summary=summarise(records), records=records)
 
 
 def summarise(records: list[dict]) -> dict:
