@@ -15,6 +15,7 @@ from hybridsmm.exceptions import (
     NotPositiveDefiniteError,
     ShapeError,
     SolverError,
+    StructureError,
     UnknownNameError,
 )
 from hybridsmm.trajopt import (
@@ -24,6 +25,7 @@ from hybridsmm.trajopt import (
     SQPStatus,
     StructuredNLP,
     TrajectoryProblem,
+    TrajectorySolution,
     solve_nlp,
     solve_trajectory,
 )
@@ -140,8 +142,20 @@ def test_problem_validation_errors():
         TrajectoryProblem(model, x0=np.zeros(4), xg=np.zeros(4), R=0.0)
     with pytest.raises(NotPositiveDefiniteError, match="Q"):
         TrajectoryProblem(model, x0=np.zeros(4), xg=np.zeros(4), Q=-np.eye(4))
-    with pytest.raises(ValueError, match="u_lower"):
+    with pytest.raises(InvalidParameterError, match="u_lower"):
         TrajectoryProblem(model, x0=np.zeros(4), xg=np.zeros(4), u_lower=1.0, u_upper=-1.0)
+    with pytest.raises(InvalidParameterError, match="num_knots"):
+        TrajectoryProblem(model, x0=np.zeros(4), xg=np.zeros(4), num_knots=1)
+    with pytest.raises(InvalidParameterError, match="horizon"):
+        TrajectoryProblem(model, x0=np.zeros(4), xg=np.zeros(4), horizon=-1.0)
+    with pytest.raises(StructureError, match="nq"):
+        TrajectoryProblem(torch.nn.Linear(2, 2), x0=np.zeros(4), xg=np.zeros(4))
+    with pytest.raises(TypeError, match="state_derivative"):  # StructureError is a TypeError
+
+        class _NoDynamics(torch.nn.Module):
+            nq, nu = 2, 1
+
+        TrajectoryProblem(_NoDynamics(), x0=np.zeros(4), xg=np.zeros(4))
     with pytest.raises(UnknownNameError, match="cartpole"):
         TrajectoryProblem.swingup(model, "pendulum")
     with pytest.raises(ShapeError, match="nq"):
@@ -301,6 +315,8 @@ def test_cartpole_swingup_converges_from_straight_line(swingup):
     assert np.all(np.abs(res.u) <= 200.0 + 1e-9)
     assert res.objective == pytest.approx(_cartpole_problem().cost(res.x, res.u), rel=1e-12)
     assert res.iterations < 40
+    assert isinstance(res, TrajectorySolution) and res.method == "hermite_simpson"
+    assert res.sqp.z.shape == (51 * 5,) and res.status is res.sqp.status
     assert res.timings.total > 0 and res.timings.qp > 0 and res.timings.derivatives > 0
 
 

@@ -18,7 +18,7 @@ from .nlp import (
     StructuredNLP,
 )
 from .problem import SWINGUP_TASKS, TrajectoryProblem
-from .solve import TranscriptionMethod, make_transcription, solve_trajectory
+from .solve import TrajectorySolution, TranscriptionMethod, make_transcription, solve_trajectory
 from .sqp import solve_nlp
 from .transcription import HermiteSimpson, RK4Shooting, TrajectoryTranscription
 
@@ -30,6 +30,7 @@ __all__ = [
     "HermiteSimpson",
     "RK4Shooting",
     "TranscriptionMethod",
+    "TrajectorySolution",
     "make_transcription",
     "solve_trajectory",
     "solve_nlp",

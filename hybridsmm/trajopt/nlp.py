@@ -242,20 +242,26 @@ class SQPOptions:
 
 @dataclass(frozen=True)
 class IterationRecord:
-    """One SQP or restoration iteration, measured at its start point ``z_k`` and its step.
+    r"""One SQP or restoration iteration, measured at its start point ``z_k`` and its step.
 
     Attributes:
-        objective: :math:`f(z_k)`; max_defect: :math:`\\|c(z_k)\\|_\\infty`;
-        kkt: KKT residual at ``z_k`` (for restoration steps: at the last SQP point);
-        step_norm: :math:`\\|z_{k+1} - z_k\\|_\\infty`;
-        violation: :math:`\\theta_k = \\|c(z_k)\\|_1`; objective_trial, violation_trial:
-        :math:`f` and :math:`\\theta` at the accepted point; alpha: accepted step length;
-        step_kind: ``"f-type"`` (Armijo decrease of f), ``"h-type"`` (filter acceptance by θ
-        or f), either with ``" soc"`` (second-order correction), or ``"restoration"``;
-        qp_iterations: ProxQP iterations; hessian_modification: ``""`` (exact Hessian used
-        as is), ``"shift"`` (element blocks shifted by δI, δ = ``hessian_shift``) or
-        ``"projection"`` (blocks projected onto the PSD cone), see
-        :class:`HessianApproximation`.
+        iteration: index (SQP and restoration iterations share one count).
+        objective: :math:`f(z_k)`.
+        max_defect: :math:`\|c(z_k)\|_\infty`.
+        kkt: KKT residual at ``z_k`` (for restoration steps: at the last SQP point).
+        step_norm: :math:`\|z_{k+1} - z_k\|_\infty`.
+        violation: :math:`\theta_k = \|c(z_k)\|_1`.
+        objective_trial: :math:`f` at the accepted point.
+        violation_trial: :math:`\theta` at the accepted point.
+        alpha: accepted step length.
+        step_kind: ``"f-type"`` (Armijo decrease of f) or ``"h-type"`` (filter acceptance by
+            θ or f), either with ``" soc"`` (second-order correction), or ``"restoration"``.
+        qp_iterations: ProxQP iterations.
+        hessian_modification: ``""`` (exact Hessian used as is), ``"shift"`` (element blocks
+            shifted by δI), ``"projection"`` (blocks projected onto the PSD cone), with
+            ``" elastic"`` when the elastic QP gave the step; see
+            :class:`HessianApproximation`.
+        hessian_shift: δ of a ``"shift"``.
     """
 
     iteration: int
@@ -323,8 +329,9 @@ class SQPResult:
         history: one :class:`IterationRecord` per iteration.
         timings: :class:`SQPTimings`.
         message: human-readable reason for the status.
-        x: ``(N, nx)`` states and u: ``(N_u, nu)`` inputs for trajectory problems.
-        method: the transcription, for trajectory problems.
+
+    Trajectory problems wrap it in a :class:`~hybridsmm.trajopt.TrajectorySolution` (states,
+    inputs, transcription).
     """
 
     status: SQPStatus
@@ -338,9 +345,6 @@ class SQPResult:
     history: list[IterationRecord] = field(default_factory=list)
     timings: SQPTimings = field(default_factory=SQPTimings)
     message: str = ""
-    x: np.ndarray | None = None
-    u: np.ndarray | None = None
-    method: str | None = None
 
     @property
     def success(self) -> bool:

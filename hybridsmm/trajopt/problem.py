@@ -22,7 +22,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..exceptions import NonFiniteError, NotPositiveDefiniteError, ShapeError, UnknownNameError
+from ..exceptions import (
+    InvalidParameterError,
+    NonFiniteError,
+    NotPositiveDefiniteError,
+    ShapeError,
+    StructureError,
+    UnknownNameError,
+)
 
 __all__ = ["TrajectoryProblem", "SWINGUP_TASKS"]
 
@@ -125,9 +132,11 @@ class TrajectoryProblem:
     def __post_init__(self) -> None:
         for attr in ("nq", "nu"):
             if not isinstance(getattr(self.model, attr, None), int):
-                raise TypeError(f"the model must have an int attribute {attr!r} (a dynamics model)")
+                raise StructureError(
+                    f"the model must have an int attribute {attr!r} (a dynamics model)"
+                )
         if not callable(getattr(self.model, "state_derivative", None)):
-            raise TypeError("the model must define state_derivative(x, u)")
+            raise StructureError("the model must define state_derivative(x, u)")
         nx, nu = self.nx, self.nu
         self.x0 = _vector(self.x0, nx, "x0")
         self.xg = _vector(self.xg, nx, "xg")
@@ -135,9 +144,11 @@ class TrajectoryProblem:
             if not np.all(np.isfinite(getattr(self, name))):
                 raise NonFiniteError(f"{name} contains NaN/Inf: {getattr(self, name)}")
         if not (isinstance(self.num_knots, int) and self.num_knots >= 2):
-            raise ValueError(f"num_knots must be an int >= 2, got {self.num_knots!r}")
+            raise InvalidParameterError(f"num_knots must be an int >= 2, got {self.num_knots!r}")
         if not (math.isfinite(self.horizon) and self.horizon > 0):
-            raise ValueError(f"horizon must be a positive number of seconds, got {self.horizon}")
+            raise InvalidParameterError(
+                f"horizon must be a positive number of seconds, got {self.horizon}"
+            )
         self.Q = _weight(self.Q, nx, "Q", definite=False)
         self.R = _weight(self.R, nu, "R", definite=True)
         self.QF = _weight(self.QF, nx, "QF", definite=False)
@@ -147,7 +158,9 @@ class TrajectoryProblem:
             lov = np.full(n, -np.inf) if lov is None else _vector(lov, n, lo)
             hiv = np.full(n, np.inf) if hiv is None else _vector(hiv, n, hi)
             if np.any(np.isnan(lov)) or np.any(np.isnan(hiv)) or np.any(lov > hiv):
-                raise ValueError(f"{what} bounds must satisfy {lo} <= {hi}, got {lov}, {hiv}")
+                raise InvalidParameterError(
+                    f"{what} bounds must satisfy {lo} <= {hi}, got {lov}, {hiv}"
+                )
             setattr(self, lo, lov)
             setattr(self, hi, hiv)
         if self.angle_mask is not None:

@@ -4,17 +4,18 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..exceptions import SolverError
-from .nlp import SQPOptions, SQPResult, parse_enum
+from .nlp import IterationRecord, SQPOptions, SQPResult, SQPStatus, SQPTimings, parse_enum
 from .problem import TrajectoryProblem
 from .sqp import solve_nlp
 from .transcription import HermiteSimpson, RK4Shooting, TrajectoryTranscription
 
-__all__ = ["TranscriptionMethod", "make_transcription", "solve_trajectory"]
+__all__ = ["TranscriptionMethod", "TrajectorySolution", "make_transcription", "solve_trajectory"]
 
 
 class TranscriptionMethod(enum.Enum):
@@ -37,10 +38,83 @@ def make_transcription(
     return _CLASSES[parse_enum(TranscriptionMethod, method, "transcription method")](problem)
 
 
+@dataclass(frozen=True)
+class TrajectorySolution:
+    """A planned trajectory and the SQP result of the NLP it was read from.
+
+    The trajectory-level view of a solve: states and inputs by knot, the transcription,
+    and the NLP-level :class:`SQPResult` (``sqp``: the variable vector ``z``, residuals,
+    multipliers, history, timings), whose status and residuals are forwarded.
+
+    Attributes:
+        x: ``(N, nx)`` states at the knots.
+        u: ``(N_u, nu)`` inputs (``N_u = N`` for Hermite–Simpson, ``N - 1`` for RK4 shooting).
+        method: the transcription's name (``"hermite_simpson"`` or ``"rk4_shooting"``).
+        sqp: the :class:`SQPResult` of the transcribed NLP.
+    """
+
+    x: np.ndarray
+    u: np.ndarray
+    method: str
+    sqp: SQPResult
+
+    @property
+    def status(self) -> SQPStatus:
+        return self.sqp.status
+
+    @property
+    def success(self) -> bool:
+        """Whether the SQP converged (``status is CONVERGED``)."""
+        return self.sqp.success
+
+    @property
+    def objective(self) -> float:
+        return self.sqp.objective
+
+    @property
+    def iterations(self) -> int:
+        return self.sqp.iterations
+
+    @property
+    def message(self) -> str:
+        return self.sqp.message
+
+    @property
+    def kkt_residual(self) -> float:
+        return self.sqp.kkt_residual
+
+    @property
+    def multipliers(self) -> np.ndarray:
+        """``(m,)`` multipliers of the defects and boundary conditions."""
+        return self.sqp.multipliers
+
+    @property
+    def bound_multipliers(self) -> np.ndarray:
+        return self.sqp.bound_multipliers
+
+    @property
+    def history(self) -> list[IterationRecord]:
+        return self.sqp.history
+
+    @property
+    def timings(self) -> SQPTimings:
+        return self.sqp.timings
+
+    def max_defect(self) -> float:
+        """Largest dynamics defect or boundary-condition residual (∞-norm)."""
+        return self.sqp.max_defect()
+
+    def is_feasible(self, tol: float = 1e-8) -> bool:
+        return self.sqp.is_feasible(tol)
+
+    def history_array(self, name: str) -> np.ndarray:
+        return self.sqp.history_array(name)
+
+
 def _initial_z(nlp: TrajectoryTranscription, guess: Any) -> np.ndarray:
     if guess is None:
         return nlp.initial_guess()
-    if isinstance(guess, SQPResult):
+    if isinstance(guess, TrajectorySolution):
         guess = (guess.x, guess.u)
     if isinstance(guess, dict):
         guess = (guess["x"], guess["u"])
@@ -53,7 +127,7 @@ def solve_trajectory(
     method: TranscriptionMethod | str = "hermite_simpson",
     initial_guess: Any = None,
     options: SQPOptions | None = None,
-) -> SQPResult:
+) -> TrajectorySolution:
     """Optimise a trajectory of ``problem`` by sparse SQP.
 
     Args:
@@ -62,12 +136,12 @@ def solve_trajectory(
             knot) or ``"rk4_shooting"`` (defects of the RK4 model, ``N - 1`` inputs).
         initial_guess: ``None`` (straight line from ``x0`` to ``xg``, zero input), a tuple
             ``(x (N, nx), u (N or N-1, nu))``, a dict with ``"x"`` and ``"u"``, or a previous
-            :class:`SQPResult` (of the same method, its multipliers warm-start too).
+            :class:`TrajectorySolution` (of the same method, its multipliers warm-start too).
         options: :class:`SQPOptions`.
 
     Returns:
-        :class:`SQPResult` with ``x (N, nx)``, ``u (N_u, nu)`` and ``method`` filled in; check
-        ``result.success``.
+        :class:`TrajectorySolution` with ``x (N, nx)``, ``u (N_u, nu)``, ``method`` and the
+        NLP's :class:`SQPResult`; check ``result.success``.
 
     Raises:
         UnknownNameError: for an unknown ``method``.
@@ -79,11 +153,11 @@ def solve_trajectory(
     if raise_later:
         opts = dataclasses.replace(opts, raise_on_failure=False)
     warm = None
-    if isinstance(initial_guess, SQPResult) and initial_guess.method == nlp.name:
+    if isinstance(initial_guess, TrajectorySolution) and initial_guess.method == nlp.name:
         warm = (initial_guess.multipliers, initial_guess.bound_multipliers)
-    result = solve_nlp(nlp, _initial_z(nlp, initial_guess), opts, multipliers=warm)
-    x, u = nlp.unpack(result.z)
-    result = dataclasses.replace(result, x=x, u=u, method=nlp.name)
+    sqp = solve_nlp(nlp, _initial_z(nlp, initial_guess), opts, multipliers=warm)
+    x, u = nlp.unpack(sqp.z)
+    result = TrajectorySolution(x=x, u=u, method=nlp.name, sqp=sqp)
     if raise_later and not result.success:
         err = SolverError(
             f"trajectory optimisation ({nlp.name}) failed with status {result.status.value} "
