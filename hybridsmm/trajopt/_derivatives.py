@@ -156,26 +156,32 @@ def weighted_hessian_fd(
     mode: GradMode | None = None,
     rel_step: float = 1e-5,
 ) -> np.ndarray:
-    r"""As :func:`weighted_hessian`, by central differences of autograd Jacobians.
+    r"""As :func:`weighted_hessian`, by central differences of one vector–Jacobian product.
 
     Needs first derivatives only (e.g. Pinocchio-backed models whose backward is not
-    differentiable): ``2 d`` batched Jacobians, column ``j`` from
-    :math:`(\nabla(\omega^\top f)(w + h e_j) - \nabla(\omega^\top f)(w - h e_j)) / 2h` with
-    :math:`h = 10^{-5} (1 + |w_j|)` per sample (error :math:`O(h^2)`).
+    differentiable). Column ``j`` of the Hessian of :math:`\omega^\top f` is
+    :math:`(\nabla(\omega^\top f)(w + h e_j) - \nabla(\omega^\top f)(w - h e_j)) / 2h`
+    with :math:`h = 10^{-5} (1 + |w_j|)` per sample (error :math:`O(h^2)`); the gradient
+    :math:`\nabla(\omega^\top f) = J^\top \omega` is one backward pass, so all ``2 d``
+    shifted copies of the ``B`` points go through a single forward and backward pass of
+    ``2 d B`` samples (``mode`` is unused: no per-row passes are needed).
     """
     B, d = points.shape
-    hess = np.empty((B, d, d))
-    for j in range(d):
-        h = rel_step * (1.0 + np.abs(points[:, j]))
-        grads = []
-        for sign in (1.0, -1.0):
-            p = points.copy()
-            p[:, j] += sign * h
-            with torch.enable_grad():
-                w = to_tensor(p, requires_grad=True)
-                (jac,) = jacobian_rows(fn(w), [w], mode)
-            grads.append(np.einsum("km,kmd->kd", weights, jac))
-        hess[:, :, j] = (grads[0] - grads[1]) / (2.0 * h[:, None])
+    h = rel_step * (1.0 + np.abs(points))  # (B, d)
+    shifted = np.broadcast_to(points, (2, d, B, d)).copy()
+    idx = np.arange(d)
+    shifted[0, idx, :, idx] += h.T
+    shifted[1, idx, :, idx] -= h.T
+    with torch.enable_grad():
+        w = to_tensor(shifted.reshape(-1, d), requires_grad=True)
+        omega = to_tensor(
+            np.broadcast_to(weights, (2, d) + weights.shape).reshape(-1, weights.shape[1])
+        )
+        (grad,) = torch.autograd.grad((fn(w) * omega).sum(), w, allow_unused=True)
+    if grad is None:  # fn does not depend on w
+        return np.zeros((B, d, d))
+    g = grad.numpy().reshape(2, d, B, d)  # g[s, j, b, i]: d/dw_i at w_b ± h e_j
+    hess = ((g[0] - g[1]) / (2.0 * h.T[:, :, None])).transpose(1, 2, 0)  # (B, i, j)
     return 0.5 * (hess + hess.transpose(0, 2, 1))
 
 
