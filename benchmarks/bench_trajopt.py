@@ -89,7 +89,12 @@ def run_ours(
         wall_s=wall,
         cpu_s=cpu,
         breakdown_s=dict(
-            derivatives=tm.derivatives, hessian=tm.hessian, qp=tm.qp, line_search=tm.line_search
+            derivatives=tm.derivatives,
+            hessian=tm.hessian,
+            qp=tm.qp,
+            line_search=tm.line_search,
+            restoration=tm.restoration,
+            other=tm.other,
         ),
         qp_iterations=int(sum(r.qp_iterations for r in res.history)),
         z=res.z,
