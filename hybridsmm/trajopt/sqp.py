@@ -547,10 +547,14 @@ class _SQP:
             while zeta <= ZETA_MAX:  # Levenberg–Marquardt: raise ζ until the step is accepted
                 with clock.phase("qp"):
                     step = qp.solve_restoration(c, self.z, zeta)
-                if not step.ok:
-                    return SQPStatus.QP_FAILURE, (
-                        f"the restoration QP could not be solved (entered after a failed {reason})"
-                    )
+                if not step.ok:  # a stiffer proximal term conditions the QP better
+                    zeta *= LM_REJECT_INCREASE
+                    if zeta > ZETA_MAX:
+                        return SQPStatus.QP_FAILURE, (
+                            "the restoration QP could not be solved (entered after a failed "
+                            f"{reason})"
+                        )
+                    continue
                 r_lin = c + J @ step.d
                 pred = psi - 0.5 * float(r_lin @ r_lin)
                 if pred <= RESTORATION_STALL * psi:
