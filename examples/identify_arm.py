@@ -1,4 +1,5 @@
-"""Identify what a URDF lacks: gears, armature and friction of a 7-DoF arm from its own log.
+"""Identify what a URDF lacks: gears, armature and friction of a 7-DoF arm from its log
+=======================================================================================
 
 The "true" plant is the Panda arm of example-robot-data (gripper fingers fixed, 7 joints)
 with what its URDF omits: a gear on every joint (ratios 100 and 50), rotor inertia

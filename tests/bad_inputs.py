@@ -274,21 +274,19 @@ def cases() -> list[Case]:
     add(Case("perturb_urdf scale 0", lambda: urdf_tools.perturb_urdf(systems.urdf_path("acrobot"), _tmp() / "p.urdf", 0.0), "0.0"))  # fmt: skip
     add(Case("perturb_urdf unknown link", lambda: urdf_tools.perturb_urdf(systems.urdf_path("acrobot"), _tmp() / "p2.urdf", {"nolink": 2.0}), "nolink"))  # fmt: skip
 
-    # --- SQP options (the hang of issue 14 was penalty_growth <= 1)
+    # --- SQP options (the hang of issue 14 was a penalty growth <= 1 in the old ℓ1-merit
+    # SQP; the filter SQP has no penalty, its options are checked the same way)
     for field, value in [
-        ("penalty_growth", 0.5), ("penalty_growth", 1.0), ("max_iterations", -5),
-        ("max_iterations", 0), ("max_iterations", 2.5), ("tolerance", 0.0),
-        ("tolerance", math.nan), ("feasibility_tolerance", -1e-8), ("penalty_init", 0.0),
-        ("penalty_max", math.inf), ("penalty_decrease", 2.0), ("armijo", 0.7),
-        ("backtrack", 1.0), ("min_step", 0.0), ("min_step", 2.0), ("qp_tolerance", -1.0),
+        ("max_iterations", -5), ("max_iterations", 0), ("max_iterations", 2.5),
+        ("tolerance", 0.0), ("tolerance", math.nan), ("feasibility_tolerance", -1e-8),
+        ("armijo", 0.7), ("armijo", 0.0), ("armijo", math.nan), ("backtrack", 1.0),
+        ("backtrack", 0.0), ("min_step", 0.0), ("min_step", 2.0), ("qp_tolerance", -1.0),
         ("qp_max_iterations", 0), ("qp_nonconvex_iterations", 0), ("qp_mu_eq", 0.0),
-        ("hessian_regularization", -1.0), ("penalty_multiplier_fraction", math.inf),
-        ("second_order_correction", "yes"), ("raise_on_failure", 1),
+        ("hessian_regularization", -1.0), ("hessian_regularization", math.inf),
+        ("second_order_correction", "yes"), ("raise_on_failure", 1), ("qp_cold_retry", "no"),
     ]:  # fmt: skip
         add(Case(f"SQPOptions({field}={value!r})", lambda f=field, v=value: SQPOptions(**{f: v}), field))  # fmt: skip
-    add(Case("SQPOptions(penalty_max < penalty_init)", lambda: SQPOptions(penalty_init=10, penalty_max=1), "penalty_max"))  # fmt: skip
     add(Case("SQPOptions(hessian='newton')", lambda: SQPOptions(hessian="newton"), "newton"))
-    add(Case("SQPOptions(elastic='maybe')", lambda: SQPOptions(elastic="maybe"), "maybe"))
 
     # --- training configs
     for field, value in [

@@ -76,7 +76,8 @@ def attribute_doc(modname: str, name: str, obj) -> list[str]:
 def _docstring(app, what, name, obj, options, lines) -> None:
     if what not in ("data", "attribute"):
         return
-    own = inspect.cleandoc(type(obj).__doc__ or "")
+    doc = getattr(type(obj), "__doc__", None)  # a slot descriptor's type may hold a non-str
+    own = inspect.cleandoc(doc) if isinstance(doc, str) else ""
     if lines and own and "\n".join(lines).strip() == own.strip():
         lines.clear()
     if not lines and what == "data" and "." in name:

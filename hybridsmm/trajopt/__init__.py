@@ -9,7 +9,6 @@ Typical use::
 """
 
 from .nlp import (
-    ElasticMode,
     HessianApproximation,
     IterationRecord,
     SQPOptions,
@@ -19,7 +18,7 @@ from .nlp import (
     StructuredNLP,
 )
 from .problem import SWINGUP_TASKS, TrajectoryProblem
-from .solve import TranscriptionMethod, make_transcription, solve_trajectory
+from .solve import TrajectorySolution, TranscriptionMethod, make_transcription, solve_trajectory
 from .sqp import solve_nlp
 from .transcription import HermiteSimpson, RK4Shooting, TrajectoryTranscription
 
@@ -31,6 +30,7 @@ __all__ = [
     "HermiteSimpson",
     "RK4Shooting",
     "TranscriptionMethod",
+    "TrajectorySolution",
     "make_transcription",
     "solve_trajectory",
     "solve_nlp",
@@ -40,5 +40,4 @@ __all__ = [
     "SQPTimings",
     "IterationRecord",
     "HessianApproximation",
-    "ElasticMode",
 ]

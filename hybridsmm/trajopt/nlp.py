@@ -30,7 +30,6 @@ __all__ = [
     "StructuredNLP",
     "SQPStatus",
     "HessianApproximation",
-    "ElasticMode",
     "SQPOptions",
     "IterationRecord",
     "SQPTimings",
@@ -63,9 +62,8 @@ class StructuredNLP(ABC):
             ``b*mr .. b*mr+mr-1`` of the constraint vector ``[c_1; ..; c_B; A z - a]``.
         curvature_index: ``(nh,)`` positions within ``element_cols`` of the variables in
             which the element is nonlinear (its Hessian lives there). Default: all.
-        linear_matrix: ``(m_lin, n)`` sparse ``A``.
-        linear_rhs: ``(m_lin,)`` ``a``.
-        elastic_rows: rows the elastic QP relaxes with ℓ1 slacks (default all; an NLP
+        linear_matrix: ``(m_lin, n)`` sparse ``A``; linear_rhs: ``(m_lin,)`` ``a``.
+        elastic_rows: rows the restoration QP relaxes with slacks (default all; an NLP
             whose other rows are always linearly feasible may list fewer).
     """
 
@@ -83,7 +81,7 @@ class StructuredNLP(ABC):
 
     @property
     def elastic_rows(self) -> np.ndarray:
-        """Rows of the constraint vector that the elastic QP may relax (default: all)."""
+        """Rows of the constraint vector that the restoration QP may relax (default: all)."""
         return np.arange(self.num_constraints)
 
     @property
@@ -134,7 +132,18 @@ class StructuredNLP(ABC):
 
 
 class SQPStatus(enum.Enum):
-    """How an SQP run ended; only ``CONVERGED`` is a success."""
+    r"""How an SQP run ended; only ``CONVERGED`` is a success.
+
+    * ``CONVERGED``: KKT residual ≤ ``tolerance`` and max defect ≤ ``feasibility_tolerance``.
+    * ``MAX_ITERATIONS``: ``max_iterations`` (SQP and restoration iterations) reached.
+    * ``INFEASIBLE``: the restoration phase stopped at a stationary point of the constraint
+      violation :math:`\tfrac12\|c\|^2` on the bounds with :math:`\|c\|_\infty` above
+      tolerance: the constraints are (locally) infeasible. Never reported at a feasible point.
+    * ``LINE_SEARCH_FAILURE``: the restoration phase could not reduce the violation although
+      the point is not stationary for it (numerical trouble: bad scaling, NaN regions).
+    * ``QP_FAILURE``: ProxQP failed on a convex subproblem (the restoration QP or a plain QP
+      on PSD-projected curvature).
+    """
 
     CONVERGED = "converged"
     MAX_ITERATIONS = "max_iterations"
@@ -147,10 +156,10 @@ class HessianApproximation(enum.Enum):
     """Curvature of the constraints in the QP Hessian (the cost Hessian is always exact).
 
     * ``EXACT``: exact element Hessians of :math:`y^\\top c` (torch second derivatives),
-      shifted by :math:`\\delta I` per element (IPOPT-style inertia correction) until the
+      shifted by :math:`\\delta I` per element (IPOPT's inertia correction) until the
       Hessian is positive definite on the null space of the constraints and active bounds;
-      projected onto the PSD cone when the QP fails, its step does not descend, or the
-      elastic QP is needed. Quadratic local convergence.
+      projected onto the PSD cone when the shift would exceed ``SHIFT_MAX`` or the QP fails.
+      Quadratic local convergence.
     * ``BFGS``: damped (Powell) BFGS per element on the element Lagrangian gradients
       (partitioned quasi-Newton); needs first derivatives only.
     * ``GAUSS_NEWTON``: no constraint curvature (linear convergence).
@@ -161,53 +170,19 @@ class HessianApproximation(enum.Enum):
     GAUSS_NEWTON = "gauss_newton"
 
 
-class ElasticMode(enum.Enum):
-    r"""When to solve the elastic QP, whose linearised equalities carry free slacks
-    :math:`J d + c = s` penalised by :math:`\tfrac{\rho}{2}\|s\|^2` (always feasible; see
-    ``hybridsmm.trajopt._qp`` for why not an ℓ1 slack penalty).
-
-    * ``AUTO``: every iteration tries the plain QP first and solves the elastic one when the
-      plain one fails (infeasible linearisation); the elastic QP is stiffened (ν times
-      ``penalty_growth``) until its step descends on the merit.
-    * ``ALWAYS``: elastic QP every iteration. ``NEVER``: plain QP only.
-    """
-
-    AUTO = "auto"
-    ALWAYS = "always"
-    NEVER = "never"
-
-
 @dataclass
 class SQPOptions:
     """Options of :func:`hybridsmm.trajopt.solve_nlp`.
 
     Attributes:
-        max_iterations: SQP iterations.
+        max_iterations: SQP iterations, restoration iterations included.
         tolerance: on the KKT residual (max of stationarity and complementarity, ∞-norm).
         feasibility_tolerance: on the constraint violation (∞-norm).
         hessian: a :class:`HessianApproximation` or its string value.
-        elastic: an :class:`ElasticMode` or its string value.
-        penalty_init, penalty_max, penalty_growth: ℓ1 merit penalty ν; its start, cap, and
-            the factor it grows by while elastic steps do not descend or hardly reduce the
-            linearised infeasibility.
-        penalty_decrease: on a plain-QP step ν is reset to the Byrd–Nocedal value the step
-            needs, but may fall by at most this factor per iteration (``1`` keeps ν
-            monotone, the classic rule). A ν far above the multipliers weights constraint
-            curvature that the QP (weighted by the multipliers) does not model; on the true
-            Furuta swing-up (cost ~0.2, ``|y| ~ 0.1``) the monotone ν = 10 accepted only
-            steps of length ~1e-4 for 150 iterations, and even ν ≥ ``|y|`` stalled, while
-            0.01 converges in ~20 iterations. Elastic steps keep ν monotone.
-        penalty_multiplier_fraction: κ; on plain-QP steps ν is kept at or above
-            κ·‖y‖∞ of the QP's multipliers (0: no such floor, the default). With no floor
-            ν can fall far below the multipliers and accept steps that raise the
-            infeasibility. Measured (true models, straight-line guess, iterations for
-            cartpole/furuta/acrobot RK4 shooting; Hermite–Simpson): κ = 0: 12/21/13;
-            15/21/12. κ = 0.01: 10/22/13; 8/26/32. κ = 0.1: 7/44/22; 8/54/94. No value wins
-            everywhere, so the default keeps the floor off.
-        armijo: sufficient-decrease constant.
-        backtrack: step shrink factor.
-        min_step: smallest step length before ``LINE_SEARCH_FAILURE``.
-        second_order_correction: try one SOC step when the full step is rejected.
+        armijo: η, the sufficient-decrease constant of the filter's f-type steps (W&B eq.
+            (20)) and of the restoration line search; backtrack: step shrink factor;
+            min_step: smallest step length tried (the filter's own α_min may be larger).
+        second_order_correction: try one SOC step when the full step raises the violation.
         hessian_regularization: added to the QP Hessian diagonal.
         qp_tolerance: ProxQP ``eps_abs``.
         qp_max_iterations: ProxQP ``max_iter`` and
@@ -219,21 +194,22 @@ class SQPOptions:
             ``max_iter_in``; the reported inner-iteration count can be higher) for a QP on the
             exact or shifted Hessian, which is not known to be convex on its whole feasible
             set; past it the QP is re-solved with PSD-projected blocks (BFGS and
-            Gauss–Newton QPs are convex and get ``qp_max_iterations``). On the cartpole swing-up one such QP ran
-            538 iterations (166 ms, 70 % of the solve) to fail; with 20 it fails in 29 ms.
+            Gauss–Newton QPs are convex and get ``qp_max_iterations``). On the cartpole
+            swing-up one such QP ran 538 iterations (166 ms, 70 % of the solve) to fail;
+            with 20 it fails in 29 ms.
         raise_on_failure: raise :class:`~hybridsmm.exceptions.SolverError` unless converged.
+
+    The globalisation's own constants (filter, inertia correction, restoration) are named
+    and cited in :mod:`hybridsmm.trajopt.sqp`.
+
+    Raises:
+        InvalidValueError: for a value out of its range.
     """
 
     max_iterations: int = 100
     tolerance: float = 1e-6
     feasibility_tolerance: float = 1e-8
     hessian: HessianApproximation | str = HessianApproximation.EXACT
-    elastic: ElasticMode | str = ElasticMode.AUTO
-    penalty_init: float = 10.0
-    penalty_max: float = 1e8
-    penalty_growth: float = 10.0
-    penalty_decrease: float = 0.01
-    penalty_multiplier_fraction: float = 0.0
     armijo: float = 1e-4
     backtrack: float = 0.5
     min_step: float = 1e-8
@@ -247,14 +223,13 @@ class SQPOptions:
     raise_on_failure: bool = False
 
     def __post_init__(self) -> None:
-        self.hessian = parse_enum(HessianApproximation, self.hessian, "hessian approximation")
-        self.elastic = parse_enum(ElasticMode, self.elastic, "elastic mode")
+        self.hessian = parse_enum(HessianApproximation, self.hessian, "Hessian approximation")
         _check_options(self)
 
 
 def _check_options(o: SQPOptions) -> None:
     """Refuse option values the SQP cannot honour (each would fail late, loop forever or be
-    ignored): positive integers, positive finite numbers, ranges, booleans."""
+    ignored): integers, positive finite numbers, ranges, booleans."""
 
     def bad(name: str, why: str) -> None:
         raise InvalidValueError(f"SQPOptions.{name}={getattr(o, name)!r}: {why}")
@@ -264,61 +239,53 @@ def _check_options(o: SQPOptions) -> None:
             v, bool | np.bool_
         )
 
-    for name in ("max_iterations", "qp_max_iterations", "qp_nonconvex_iterations"):
-        v = getattr(o, name)
-        if not isinstance(v, int | np.integer) or isinstance(v, bool) or v < 1:
+    def integer(v) -> bool:
+        return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
+
+    if not integer(o.max_iterations) or o.max_iterations < 1:
+        bad("max_iterations", "must be a positive integer")
+    for name in ("qp_max_iterations", "qp_nonconvex_iterations"):
+        if not integer(getattr(o, name)) or getattr(o, name) < 1:
             bad(name, "must be a positive integer")
-    for name in (
-        "tolerance",
-        "feasibility_tolerance",
-        "penalty_init",
-        "penalty_max",
-        "qp_tolerance",
-        "qp_mu_eq",
-        "min_step",
-    ):
+    for name in ("tolerance", "feasibility_tolerance", "qp_tolerance", "qp_mu_eq", "min_step"):
         v = getattr(o, name)
         if not real(v) or not 0 < v < np.inf:
             bad(name, "must be a positive finite number")
-    if not real(o.penalty_growth) or not 1 < o.penalty_growth < np.inf:
-        bad("penalty_growth", "must be a finite number > 1 (the penalty must grow)")
-    if o.penalty_max < o.penalty_init:
-        bad("penalty_max", f"must be >= penalty_init={o.penalty_init!r}")
-    if not real(o.penalty_decrease) or not 0 < o.penalty_decrease <= 1:
-        bad("penalty_decrease", "need 0 < penalty_decrease <= 1")
-    if not real(o.penalty_multiplier_fraction) or not 0 <= o.penalty_multiplier_fraction < np.inf:
-        bad("penalty_multiplier_fraction", "need a finite value >= 0")
+    if not o.min_step < 1:
+        bad("min_step", "must be below 1 (the full step)")
     if not real(o.hessian_regularization) or not 0 <= o.hessian_regularization < np.inf:
-        bad("hessian_regularization", "need a finite value >= 0")
+        bad("hessian_regularization", "must be a non-negative finite number")
     if not real(o.backtrack) or not 0 < o.backtrack < 1:
-        bad("backtrack", "need 0 < backtrack < 1")
+        bad("backtrack", "must lie in (0, 1)")
     if not real(o.armijo) or not 0 < o.armijo < 0.5:
-        bad("armijo", "need 0 < armijo < 0.5")
-    if o.min_step > 1:
-        bad("min_step", "need 0 < min_step <= 1 (a step length)")
+        bad("armijo", "must lie in (0, 0.5)")
     for name in ("second_order_correction", "qp_cold_retry", "raise_on_failure"):
-        if not isinstance(getattr(o, name), bool):
+        if not isinstance(getattr(o, name), bool | np.bool_):
             bad(name, "must be True or False")
 
 
 @dataclass(frozen=True)
 class IterationRecord:
-    """One SQP iteration, measured at its start point ``z_k`` and its accepted step.
+    r"""One SQP or restoration iteration, measured at its start point ``z_k`` and its step.
 
     Attributes:
+        iteration: index (SQP and restoration iterations share one count).
         objective: :math:`f(z_k)`.
-        max_defect: :math:`\\|c(z_k)\\|_\\infty`.
-        kkt: KKT residual at ``z_k``.
-        step_norm: :math:`\\|\\alpha d\\|_\\infty`.
-        merit, merit_trial: :math:`\\phi_\\nu` at ``z_k`` and at the accepted point (same ν);
+        max_defect: :math:`\|c(z_k)\|_\infty`.
+        kkt: KKT residual at ``z_k`` (for restoration steps: at the last SQP point).
+        step_norm: :math:`\|z_{k+1} - z_k\|_\infty`.
+        violation: :math:`\theta_k = \|c(z_k)\|_1`.
+        objective_trial: :math:`f` at the accepted point.
+        violation_trial: :math:`\theta` at the accepted point.
         alpha: accepted step length.
-        penalty: ν.
-        elastic: the elastic QP was used.
-        slack: ℓ1 norm of the elastic slacks.
+        step_kind: ``"f-type"`` (Armijo decrease of f) or ``"h-type"`` (filter acceptance by
+            θ or f), either with ``" soc"`` (second-order correction), or ``"restoration"``.
         qp_iterations: ProxQP iterations.
-        hessian_modification: ``""`` (exact Hessian used as is), ``"shift"`` (element
-            blocks shifted by δI) or ``"projection"`` (blocks projected onto the PSD cone),
-            see :class:`HessianApproximation`.
+        hessian_modification: ``""`` (exact Hessian used as is), ``"shift"`` (element blocks
+            shifted by δI), ``"projection"`` (blocks projected onto the PSD cone), with
+            ``" elastic"`` when the elastic QP gave the step; see
+            :class:`HessianApproximation`.
+        hessian_shift: δ of a ``"shift"``.
     """
 
     iteration: int
@@ -326,25 +293,48 @@ class IterationRecord:
     max_defect: float
     kkt: float
     step_norm: float
-    merit: float
-    merit_trial: float
+    violation: float
+    objective_trial: float
+    violation_trial: float
     alpha: float
-    penalty: float
-    elastic: bool
-    slack: float
+    step_kind: str
     qp_iterations: int
     hessian_modification: str = ""
+    hessian_shift: float = 0.0
 
 
 @dataclass
 class SQPTimings:
-    """Wall-clock seconds spent in each part of the solve."""
+    """Wall-clock seconds per phase of the solve; each second is counted in exactly one
+    phase (the innermost running one), so the phases add up to ``total``.
+
+    Attributes:
+        derivatives: constraint values, Jacobians, gradient (incl. re-evaluations after
+            restoration steps); hessian: curvature blocks, QP matrix assembly, the inertia
+            test and convexification; qp: ProxQP solves (plain, second-order correction and
+            restoration QPs); line_search: trial-point evaluations of the filter line search;
+            restoration: trial points and bookkeeping of the restoration phase; other:
+            the rest (KKT test, records, result); total: the whole solve.
+    """
 
     derivatives: float = 0.0
     hessian: float = 0.0
     qp: float = 0.0
     line_search: float = 0.0
+    restoration: float = 0.0
+    other: float = 0.0
     total: float = 0.0
+
+    def parts_sum(self) -> float:
+        """Sum of the phases (equals ``total`` up to rounding)."""
+        return (
+            self.derivatives
+            + self.hessian
+            + self.qp
+            + self.line_search
+            + self.restoration
+            + self.other
+        )
 
 
 @dataclass
@@ -364,8 +354,9 @@ class SQPResult:
         history: one :class:`IterationRecord` per iteration.
         timings: :class:`SQPTimings`.
         message: human-readable reason for the status.
-        x: ``(N, nx)`` states and u: ``(N_u, nu)`` inputs for trajectory problems.
-        method: the transcription, for trajectory problems.
+
+    Trajectory problems wrap it in a :class:`~hybridsmm.trajopt.TrajectorySolution` (states,
+    inputs, transcription).
     """
 
     status: SQPStatus
@@ -379,9 +370,6 @@ class SQPResult:
     history: list[IterationRecord] = field(default_factory=list)
     timings: SQPTimings = field(default_factory=SQPTimings)
     message: str = ""
-    x: np.ndarray | None = None
-    u: np.ndarray | None = None
-    method: str | None = None
 
     @property
     def success(self) -> bool:

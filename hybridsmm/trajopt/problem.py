@@ -22,7 +22,13 @@ import numpy as np
 import torch
 
 from .. import protocol
-from ..exceptions import NonFiniteError, ShapeError, UnknownNameError
+from ..exceptions import (
+    InvalidValueError,
+    NonFiniteError,
+    ShapeError,
+    StructureError,
+    UnknownNameError,
+)
 from ..weights import weight_matrix
 
 __all__ = ["TrajectoryProblem", "SWINGUP_TASKS"]
@@ -78,9 +84,11 @@ class TrajectoryProblem:
     def __post_init__(self) -> None:
         for attr in ("nq", "nu"):
             if not isinstance(getattr(self.model, attr, None), int):
-                raise TypeError(f"the model must have an int attribute {attr!r} (a dynamics model)")
+                raise StructureError(
+                    f"the model must have an int attribute {attr!r} (a dynamics model)"
+                )
         if not callable(getattr(self.model, "state_derivative", None)):
-            raise TypeError("the model must define state_derivative(x, u)")
+            raise StructureError("the model must define state_derivative(x, u)")
         nx, nu = self.nx, self.nu
         self.x0 = _vector(self.x0, nx, "x0")
         self.xg = _vector(self.xg, nx, "xg")
@@ -88,9 +96,11 @@ class TrajectoryProblem:
             if not np.all(np.isfinite(getattr(self, name))):
                 raise NonFiniteError(f"{name} contains NaN/Inf: {getattr(self, name)}")
         if not (isinstance(self.num_knots, int) and self.num_knots >= 2):
-            raise ValueError(f"num_knots must be an int >= 2, got {self.num_knots!r}")
+            raise InvalidValueError(f"num_knots must be an int >= 2, got {self.num_knots!r}")
         if not (math.isfinite(self.horizon) and self.horizon > 0):
-            raise ValueError(f"horizon must be a positive number of seconds, got {self.horizon}")
+            raise InvalidValueError(
+                f"horizon must be a positive number of seconds, got {self.horizon}"
+            )
         self.Q = weight_matrix(self.Q, nx, "Q")
         self.R = weight_matrix(self.R, nu, "R", definite=True)
         self.QF = weight_matrix(self.QF, nx, "QF")
@@ -100,7 +110,9 @@ class TrajectoryProblem:
             lov = np.full(n, -np.inf) if lov is None else _vector(lov, n, lo)
             hiv = np.full(n, np.inf) if hiv is None else _vector(hiv, n, hi)
             if np.any(np.isnan(lov)) or np.any(np.isnan(hiv)) or np.any(lov > hiv):
-                raise ValueError(f"{what} bounds must satisfy {lo} <= {hi}, got {lov}, {hiv}")
+                raise InvalidValueError(
+                    f"{what} bounds must satisfy {lo} <= {hi}, got {lov}, {hiv}"
+                )
             setattr(self, lo, lov)
             setattr(self, hi, hiv)
         if self.angle_mask is not None:
