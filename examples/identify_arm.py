@@ -22,8 +22,27 @@ control-affine approximation) with the true model's own.
 
 Outputs in ``--out``: ``identify_arm.json``, ``identify_arm.png``, ``panda_identified.urdf``.
 
-Run: ``python examples/identify_arm.py [--quick] [--out DIR]`` (headless, single-threaded).
+Run: ``python examples/identify_arm.py [--quick] [--out DIR]`` (headless, single-threaded;
+the full run takes about 6 minutes on one thread, ``--quick`` is the CI smoke test whose
+numbers mean nothing).
+
+Results
+-------
+
+A full-size run (2048 transitions, 150 epochs per model), regenerated with
+``python examples/identify_arm.py --out docs/results/examples/identify_arm``: the hybrid's
+test MSE is 1.1e-8 against 1.3e-2 (SMM-C) and 3.8e-2 (BBNN); it recovers every gear,
+armature and friction coefficient to within 0.4 %, and its computed-torque tracking on the
+true plant (RMS 1.234e-3 rad) equals the true model's, where the SMM-C's is 4.2e-2, the
+BBNN's 1.0e-1, and the URDF alone (no gears, no armature) diverges.
+
+.. image:: /results/examples/identify_arm/identify_arm.png
+   :alt: test MSE of each model, and the tracking error of computed torque on the true plant
+
+.. literalinclude:: /results/examples/identify_arm/output.txt
+   :language: text
 """
+# sphinx_gallery_thumbnail_path = "results/examples/identify_arm/identify_arm.png"
 
 from __future__ import annotations
 

@@ -174,6 +174,10 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
     }
 
 
+#: one colour per model kind in every panel (periodic variants dashed, same colour)
+_MODEL_COLORS = {"bbnn": "C0", "smmc": "C1", "smm": "C2", "prior": "C3", "true": "C7"}
+
+
 def plot_fig2(
     table: dict, path: str | os.PathLike, ylabel: str = "test MSE (median, min–max over seeds)"
 ) -> Path:
@@ -207,9 +211,14 @@ def plot_fig2(
             med = np.array([by_n[n].median for n in ns])
             lo = np.array([by_n[n].lo for n in ns])
             hi = np.array([by_n[n].hi for n in ns])
+            base = model.split("+")[0]
+            color = _MODEL_COLORS.get(base, None)
             style = "s--" if model.endswith("+periodic") else "o-"
-            (line,) = ax.plot(ns, med, style, label=model)
-            ax.fill_between(ns, lo, hi, color=line.get_color(), alpha=0.15)
+            (line,) = ax.plot(ns, med, style, color=color, label=model)
+            ax.errorbar(ns, med, yerr=[med - lo, hi - med], fmt="none", ecolor=line.get_color(),
+                        capsize=3, alpha=0.7)  # fmt: skip
+            if len(ns) > 1:
+                ax.fill_between(ns, lo, hi, color=line.get_color(), alpha=0.12)
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
         ax.set_title(s.replace("_", " "))
