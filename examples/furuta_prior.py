@@ -31,11 +31,13 @@ table, and writes a JSON and a PNG whose paths it prints.
 Results
 -------
 
-A full-size run (1500 optimiser steps per model, 8192 test transitions), regenerated with
+A full-size run (1500 optimiser steps per model, 8192 test transitions, training calibrated
+to the data's units as by default), regenerated with
 ``python examples/furuta_prior.py --out docs/results/examples/furuta_prior``: at both sizes
-(c) < (b) < (a), by about 10⁴ between (c) and (b) at N = 256; (d) lands between (c) and (b)
-and learns link masses of 1.026 and 1.006 kg from 256 transitions, 1.005 and 0.999 kg from
-1024 (true 1.000 kg; its URDF says 1.3 kg).
+(c) < (d) < (b) < (a); at N = 256 the BBNN scores 0.38, the SMM-C 0.037, the URDF prior with
+a learned friction 3.8e-5; (d) corrects the wrong URDF, learning link masses of 1.007 and
+1.001 kg from 256 transitions, 1.001 and 1.000 kg from 1024 (true 1.000 kg; its URDF says
+1.3 kg).
 
 .. image:: /results/examples/furuta_prior/furuta_prior.png
    :alt: test MSE against the number of training transitions for the four models
