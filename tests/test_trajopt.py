@@ -557,3 +557,32 @@ def test_finite_difference_hessian_fallback_is_logged_once_per_model(caplog):
     assert records[0].levelno == logging.INFO
     assert msg.count("(") == msg.count(")") and msg.endswith(".")
     assert "not twice differentiable" in msg and "StructuredMechanicalModel" in msg
+
+
+def test_rk4_shooting_substeps_match_the_integrator():
+    """RK4 shooting with k substeps is the defect of ``RK4(model, dt, substeps=k)``; its
+    Jacobians match central differences (the derivatives go through the substeps)."""
+    import hybridsmm as hs
+
+    s = hs.systems.load("cartpole")
+    problem = TrajectoryProblem.swingup(s.true_model, "cartpole", num_knots=5)
+    nlp = RK4Shooting(problem, substeps=3)
+    z = nlp.initial_guess() + 0.05 * np.random.default_rng(0).normal(size=nlp.num_variables)
+    c, J = nlp.element_jacobians(z)
+    integ = hs.RK4(s.true_model, problem.dt, substeps=3)
+    cols = nlp.element_cols[0]
+    w = torch.as_tensor(z[cols])
+    xk, uk, xn = w[: nlp.nx], w[nlp.nx : nlp.nx + nlp.nu], w[nlp.nx + nlp.nu :]
+    ref = (xn - integ.step(xk[None], uk[None])[0]).numpy()
+    np.testing.assert_allclose(c[0], ref, rtol=1e-10, atol=1e-12)
+    one = RK4Shooting(problem).element_constraints(z)
+    assert not np.allclose(one[0], c[0], atol=1e-9)  # the substeps change the defect
+    eps, fd = 1e-6, np.zeros_like(J[0])
+    for j, col in enumerate(cols):
+        zp, zm = z.copy(), z.copy()
+        zp[col] += eps
+        zm[col] -= eps
+        fd[:, j] = (nlp.element_constraints(zp)[0] - nlp.element_constraints(zm)[0]) / (2 * eps)
+    np.testing.assert_allclose(J[0], fd, rtol=1e-6, atol=1e-7)
+    with pytest.raises(InvalidValueError):
+        RK4Shooting(problem, substeps=0)

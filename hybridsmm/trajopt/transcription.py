@@ -31,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
-from ..exceptions import ShapeError, SolverError
+from ..exceptions import InvalidValueError, ShapeError, SolverError
 from ..integrators import rk4_step
 from ..linearization import GradMode
 from ._derivatives import (
@@ -371,6 +371,12 @@ class RK4Shooting(TrajectoryTranscription):
         problem: the trajectory problem.
         step: optional discrete map ``(x, u) -> x_next`` replacing the built-in classic RK4
             with step ``problem.dt`` (e.g. ``hybridsmm.integrators.RK4(model, dt).step``).
+        substeps: classic RK4 steps of ``problem.dt / substeps`` per segment (the built-in
+            map; as ``hybridsmm.integrators.RK4(model, dt, substeps=k)``), for a plant
+            whose engine integrates finer than its control period.
+
+    Raises:
+        InvalidValueError: ``substeps`` is not a positive integer, or is given with ``step``.
     """
 
     inputs_at_last_knot = False
@@ -380,16 +386,25 @@ class RK4Shooting(TrajectoryTranscription):
         self,
         problem: TrajectoryProblem,
         step: Callable[[torch.Tensor, torch.Tensor], torch.Tensor] | None = None,
+        substeps: int = 1,
     ) -> None:
         super().__init__(problem)
+        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
+            raise InvalidValueError(f"substeps must be a positive integer, got {substeps!r}")
+        if step is not None and substeps != 1:
+            raise InvalidValueError("give substeps to the step you pass, not to RK4Shooting")
+        self.substeps = int(substeps)
         stride = self.nx + self.nu
         K = problem.num_segments
         self.element_cols = np.arange(K)[:, None] * stride + np.arange(stride + self.nx)
         self._step = step if step is not None else self._rk4
 
     def _rk4(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
-        """Classic RK4 step of the model with zero-order-hold input ``u``."""
-        return rk4_step(lambda y, _t: self._f(y, u), x, self.h)
+        """``substeps`` classic RK4 steps of the model with zero-order-hold input ``u``."""
+        h = self.h / self.substeps
+        for _ in range(self.substeps):
+            x = rk4_step(lambda y, _t: self._f(y, u), x, h)
+        return x
 
     @property
     def curvature_index(self) -> np.ndarray:
