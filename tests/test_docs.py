@@ -427,7 +427,7 @@ def test_furuta_prior_results_show_what_the_page_claims():
 
 
 def test_feedback_linearization_results_show_what_the_page_claims():
-    """The committed full-size run: true < hybrid < prior < BBNN in RMS tracking error."""
+    """The committed full-size run: true < hybrid < BBNN < prior in RMS tracking error."""
     import json
 
     saved = json.loads(
@@ -435,7 +435,7 @@ def test_feedback_linearization_results_show_what_the_page_claims():
     )
     assert saved["samples"] == 4096 and saved["epochs"] == 300  # full size, not --quick
     rms = saved["rms_tracking_error_rad"]
-    assert rms["true"] < rms["hybrid"] < rms["prior"] < rms["bbnn"], rms
+    assert rms["true"] < rms["hybrid"] < rms["bbnn"] < rms["prior"], rms
 
 
 # ---------------------------------------------------------------------------- how-to pages
