@@ -9,9 +9,9 @@ Each iteration at :math:`(z, y, w)`:
    exact one gets the inertia correction of IPOPT (Wächter & Biegler 2006, §3.1): the
    element blocks are shifted by :math:`\delta I` until the Hessian is positive definite on
    the null space of the constraints and active bounds (a scale-invariant Finsler test,
-   :meth:`SubproblemQP.reduced_hessian_is_pd`); past ``SHIFT_MAX`` the blocks are projected
+   ``SubproblemQP.reduced_hessian_is_pd``); past ``SHIFT_MAX`` the blocks are projected
    onto the PSD cone;
-3. the plain QP of :mod:`hybridsmm.trajopt._qp`, warm-started; if it is infeasible or fails
+3. the plain QP of ``hybridsmm.trajopt._qp``, warm-started; if it is infeasible or fails
    even on a convexified Hessian, the *restoration phase* (below) runs;
 4. a *filter line search* (Wächter & Biegler 2006, §2.3; Fletcher & Leyffer 2002) on the pair
    :math:`(\theta, f)`, :math:`\theta = \|c\|_1`: a trial point is accepted if the filter does
@@ -22,7 +22,7 @@ Each iteration at :math:`(z, y, w)`:
    to :math:`\alpha_\min` (eq. (23)) is acceptable, the restoration phase runs.
 
 **Restoration** (W&B §3.3): Levenberg–Marquardt steps on :math:`\psi = \tfrac12 \|c\|_2^2`
-within the bounds (the restoration QP of :mod:`._qp`, proximal weight :math:`\zeta`
+within the bounds (the restoration QP of ``_qp``, proximal weight :math:`\zeta`
 started at :math:`\propto \|c\|_2`, Fan & Yuan 2005, and adapted by the ratio of actual to
 predicted decrease of :math:`\psi`), until
 :math:`\theta \le \kappa_R \theta_R` and the point is acceptable to the filter. Only when the
