@@ -53,7 +53,7 @@ from dataclasses import dataclass
 
 import torch
 
-from .angles import wrap_state
+from .angles import state_difference, wrap_state
 from .components import (
     ArmatureMassMatrix,
     CholeskyMassMatrixNet,
@@ -75,6 +75,9 @@ _log = logging.getLogger(__name__)
 #: a scale below this fraction of the largest scale of its kind is replaced by that
 #: largest scale (a coordinate the data never moves carries no information about its size)
 _REL_FLOOR = 1e-6
+#: a learned force term is scaled to at least this fraction of the data's whole generalised
+#: force, so a nearly exact known model still leaves its residual room to learn
+_RESIDUAL_FLOOR = 1e-3
 #: samples used to estimate the force scales (all of a smaller data set)
 _MAX_SAMPLES = 8192
 #: start of a PSD mass residual on a known mass matrix, relative to the known diagonal
@@ -221,7 +224,7 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
         )
         return s
     assert isinstance(model, StructuredMechanicalModel)
-    x, _, xn = _samples(dataset)
+    x, u, xn = _samples(dataset)
     q = x[:, :nq].to(dtype)
     a = ((xn[:, nq:] - x[:, nq:]) / float(dataset.dt)).to(dtype)
     ell = s.q_scale
@@ -243,7 +246,15 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
             if bool((known > 0).all()) and bool((d > 0).all()):
                 m.set_row_scale(m.row_scale.double() * (_PSD_RESIDUAL_START * known / d).sqrt())
     Ma = (M0 @ a.unsqueeze(-1)).squeeze(-1)
-    tau = _floored(Ma.double().pow(2).mean(0).sqrt())
+    full = _floored(Ma.double().pow(2).mean(0).sqrt())
+    # what the networks must supply: the generalised force the known terms leave
+    # unexplained, at the transitions' midpoints (second-order accurate for q̈ ≈ Δq̇/Δt);
+    # all of M₀ q̈ for a fully learned model, e.g. the friction alone for a URDF prior
+    if _has_known_force_terms(model):
+        r = _unexplained_force(model, x, u, xn, float(dataset.dt), dtype)
+        tau = torch.maximum(r.double().pow(2).mean(0).sqrt(), _RESIDUAL_FLOOR * full)
+    else:  # a fully learned model: the networks supply all of M₀ q̈
+        tau = full
     for m in nets:
         if isinstance(m, PotentialNet):
             m.net.set_normalization(s.q_shift, s.q_scale, (tau * ell).mean().reshape(1))
@@ -269,6 +280,51 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
         [f"{t:.3g}" for t in tau.tolist()],
     )
     return s
+
+
+_NET_TERMS = (CholeskyMassMatrixNet, PotentialNet, InputMatrixNet, DissipationNet, ForceNet)
+
+
+def _known(term):
+    """The sub-terms of ``term`` that hold no network (a sum is opened)."""
+    if term is None:
+        return []
+    subs = list(term.terms) if hasattr(term, "terms") else [term]
+    return [t for t in subs if not isinstance(t, _NET_TERMS)]
+
+
+def _has_known_force_terms(model) -> bool:
+    terms = (model.mass, model.potential, model.input, model.dissipation_term)
+    known = [t for term in terms for t in _known(term)]
+    known += _known(model.general_force)
+    # a zero term or a learned mass matrix's own (network) part explains nothing
+    return any(type(t).__name__ not in ("ZeroDissipation", "ZeroPotential") for t in known)
+
+
+def _unexplained_force(model, x, u, xn, dt: float, dtype) -> torch.Tensor:
+    r""":math:`r = M\ddot q + C\dot q + \nabla V - \tilde F - B u` with every network-backed
+    term left out, at the midpoint of each transition (``(n, nq)``): the generalised force
+    the model's networks have to produce. A learned mass matrix enters only through
+    :math:`M_0\ddot q` (its Coriolis force at initialisation is arbitrary)."""
+    nq = model.nq
+    mask = model.angle_mask or (False,) * nq
+    dq = state_difference(xn[:, :nq], x[:, :nq], mask)
+    q = (x[:, :nq] + 0.5 * dq).to(dtype)
+    v = (0.5 * (x[:, nq:] + xn[:, nq:])).to(dtype)
+    a = ((xn[:, nq:] - x[:, nq:]) / dt).to(dtype)
+    u = u.to(dtype)
+    r = (model.mass.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1)
+    for t in _known(model.mass):
+        r = r + t.coriolis_force(q, v)
+    for t in _known(model.potential):
+        r = r + t.gradient(q)
+    for t in _known(model.input):
+        r = r - t.force(q, u)
+    for t in _known(model.dissipation_term):
+        r = r - t.force(q, v)
+    for t in _known(model.general_force):
+        r = r - t.force(q, v, u)
+    return r
 
 
 def _periodic_mask(nets, nq: int) -> tuple[bool, ...]:

@@ -127,14 +127,32 @@ def test_calibration_refuses_data_of_another_system():
         calibrate(model, ds)
 
 
-def test_known_terms_are_left_alone_and_a_learned_residual_gets_their_force_scale():
+def test_known_terms_are_left_alone_and_a_learned_residual_gets_the_unexplained_force():
+    """A URDF prior with a learned friction: M, V, B are untouched, and the friction net is
+    scaled to what they leave unexplained (the friction), not to the whole generalised
+    force, which is some 40x larger on the Furuta pendulum."""
     sys_ = hs.systems.load("furuta", "friction")
     ds = sample_transitions(sys_, 256, 0)
     model = hs.from_urdf(sys_, dissipation="learned")
-    x = ds.x[:8]
-    before = model.mass_matrix(x[:, :2])
+    q = ds.x[:, :2]
+    before = model.mass_matrix(q[:8])
     calibrate(model, ds)
-    torch.testing.assert_close(model.mass_matrix(x[:, :2]), before)
+    torch.testing.assert_close(model.mass_matrix(q[:8]), before)
     out = model.dissipation_term.net.out_scale
-    Ma = model.mass_matrix(ds.x[:, :2]) @ ((ds.x_next[:, 2:] - ds.x[:, 2:]) / ds.dt).unsqueeze(-1)
-    torch.testing.assert_close(out, Ma.squeeze(-1).pow(2).mean(0).sqrt(), rtol=1e-6, atol=0)
+    a = (ds.x_next[:, 2:] - ds.x[:, 2:]) / ds.dt
+    full = (model.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1).pow(2).mean(0).sqrt()
+    friction = sys_.true_model.dissipation(q, ds.x[:, 2:]).pow(2).mean(0).sqrt()
+    assert (out < 0.1 * full).all(), (out, full)
+    assert ((out > 0.3 * friction) & (out < 5 * friction)).all(), (out, friction)
+
+
+def test_fully_learned_force_terms_get_the_whole_force_scale():
+    sys_ = hs.systems.load("acrobot")
+    ds = sample_transitions(sys_, 256, 0)
+    torch.manual_seed(0)
+    model = hs.build_model("smmc", sys_)
+    calibrate(model, ds)
+    q = ds.x[:, :2]
+    a = (ds.x_next[:, 2:] - ds.x[:, 2:]) / ds.dt
+    full = (model.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1).pow(2).mean(0).sqrt()
+    torch.testing.assert_close(model.dissipation_term.net.out_scale, full, rtol=1e-6, atol=0)
