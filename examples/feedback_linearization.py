@@ -31,12 +31,11 @@ Results
 
 A full-size run (4096 transitions, 300 epochs, 6 s of tracking), regenerated with
 ``python examples/feedback_linearization.py --out docs/results/examples/feedback_linearization``:
-RMS tracking errors true 0.018 rad < hybrid 0.094 rad < BBNN 0.207 rad < prior 0.360 rad,
+RMS tracking errors true 0.018 rad < hybrid 0.061 rad < BBNN 0.207 rad < prior 0.360 rad,
 no saturation (training calibrated to the data's units, the default). Learning the friction
-the URDF lacks cuts the prior's error four-fold; the black-box network, with the same data,
-tracks twice as badly as the hybrid. (Before training was calibrated the hybrid reached
-0.069 rad and the BBNN 0.444 rad: calibration helps the BBNN and, by scaling the learned
-friction to the whole generalised force, costs the hybrid some accuracy.)
+the URDF lacks cuts the prior's error six-fold; the black-box network, with the same data,
+tracks three times worse than the hybrid. (Before training was calibrated the hybrid
+reached 0.069 rad and the BBNN 0.444 rad.)
 
 .. image:: /results/examples/feedback_linearization/feedback_linearization.png
    :alt: tracked joint angles and tracking errors of the four controllers
