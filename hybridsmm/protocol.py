@@ -153,6 +153,15 @@ def paper_widths(name: str | None) -> tuple[tuple[int, ...], tuple[int, ...]]:
     return _WIDTHS.get(name, _DEFAULT_WIDTHS)
 
 
+#: the paper's time step [s] (one classic RK4 step per control period)
+DT = 0.05
+#: the sampler draws every state dimension uniformly from [−STATE_RANGE, STATE_RANGE]
+STATE_RANGE = 2.0 * math.pi
+#: and the inputs from N(0, U_STD²), clipped to ±U_CLIP (not uniform, despite the paper's text)
+U_STD = 30.0
+U_CLIP = 100.0
+
+
 def paper_noise_std(system: str) -> float:
     """Training-set noise σ of the paper on :math:`x` and :math:`x'`: 1e-5 for the double
     cart-pole, else 1e-3 (test sets are noiseless)."""

@@ -10,6 +10,7 @@ import torch
 
 from ..angles import wrap_state
 from ..exceptions import DataError
+from ..protocol import DT, STATE_RANGE, U_CLIP, U_STD, paper_noise_std, paper_test_size
 from ..systems import System
 from ..systems import load as load_system
 from .datasets import TrajectoryDataset, TransitionDataset, _check_dt
@@ -26,23 +27,10 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-#: the paper's time step [s]
-DEFAULT_DT = 0.05
-STATE_RANGE = 2.0 * math.pi
-U_STD = 30.0
-U_CLIP = 100.0
+#: the paper's time step [s] (:data:`hybridsmm.protocol.DT`)
+DEFAULT_DT = DT
 # sub-stream ids: the seed entropy is (seed, stream, quantity)
 _TRAIN, _TEST, _TRAJ, _SPLIT = 0, 1, 2, 3
-
-
-def paper_noise_std(system: str) -> float:
-    """Training-set noise σ of the paper: 1e-5 for the double cart-pole, else 1e-3."""
-    return 1e-5 if system == "double_cartpole" else 1e-3
-
-
-def paper_test_size(system: str) -> int:
-    """Test-set size of the paper: 65536 for the double cart-pole, else 32768."""
-    return 65536 if system == "double_cartpole" else 32768
 
 
 def _rng(seed: int, stream: int, quantity: int) -> np.random.Generator:
