@@ -64,6 +64,8 @@ from .components import (
     JointFriction,
     PotentialNet,
     SelectionInputMatrix,
+    ZeroDissipation,
+    ZeroPotential,
 )
 from .exceptions import DataError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
@@ -298,7 +300,7 @@ def _has_known_force_terms(model) -> bool:
     known = [t for term in terms for t in _known(term)]
     known += _known(model.general_force)
     # a zero term or a learned mass matrix's own (network) part explains nothing
-    return any(type(t).__name__ not in ("ZeroDissipation", "ZeroPotential") for t in known)
+    return any(not isinstance(t, ZeroDissipation | ZeroPotential) for t in known)
 
 
 def _unexplained_force(model, x, u, xn, dt: float, dtype) -> torch.Tensor:
