@@ -36,6 +36,10 @@ from dataclasses import dataclass
 from types import MappingProxyType
 
 __all__ = [
+    "DT",
+    "STATE_RANGE",
+    "U_STD",
+    "U_CLIP",
     "U_LIMIT",
     "SwingUpTask",
     "SWINGUP_TASKS",
