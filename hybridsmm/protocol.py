@@ -161,8 +161,9 @@ def paper_widths(name: str | None) -> tuple[tuple[int, ...], tuple[int, ...]]:
 DT = 0.05
 #: the sampler draws every state dimension uniformly from [−STATE_RANGE, STATE_RANGE]
 STATE_RANGE = 2.0 * math.pi
-#: and the inputs from N(0, U_STD²), clipped to ±U_CLIP (not uniform, despite the paper's text)
+#: the sampler draws the inputs from N(0, U_STD²) (not uniform, despite the paper's text) ...
 U_STD = 30.0
+#: ... clipped to ±U_CLIP
 U_CLIP = 100.0
 
 

@@ -371,19 +371,27 @@ def test_rk4_shooting_swingup_and_warm_start(swingup):
     assert res.success, res.message
     assert res.u.shape == (50, 1) and res.max_defect() <= 1e-8
     again = solve_trajectory(p, method="rk4_shooting", initial_guess=(res.x, res.u))
-    assert again.success and again.iterations <= 3  # the multipliers start from zero
+    # the multipliers start from zero (and the barrier from mu_0): a few iterations
+    assert again.success and again.iterations <= 10
     warm = solve_trajectory(p, method="rk4_shooting", initial_guess=res)
     assert warm.success and warm.iterations == 0  # primal and dual warm start
 
 
 def test_infeasible_linearisation_is_handled():
-    """Tight input bounds make the straight-line QP infeasible; the elastic QP or the
-    restoration phase takes over, and the solve converges to a feasible optimum."""
-    res = solve_trajectory(_cartpole_problem(u_limit=100.0), method="hermite_simpson")
-    first = res.history[0]
+    """Tight input bounds make the straight-line QP with bounds infeasible: in the active-set
+    SQP the elastic QP or the restoration phase takes over; the interior-point SQP's
+    equality-constrained QP is feasible anyway, so its first step is a normal one. Both
+    converge to the same feasible optimum."""
+    p = _cartpole_problem(u_limit=100.0)
+    active = solve_trajectory(p, "hermite_simpson", options=SQPOptions(bounds="active_set"))
+    first = active.history[0]
     assert first.step_kind == "restoration" or "elastic" in first.hessian_modification
-    assert res.success, res.message
-    assert res.max_defect() <= 1e-8 and np.max(np.abs(res.u)) <= 100.0 + 1e-9
+    interior = solve_trajectory(p, "hermite_simpson")
+    assert interior.history[0].step_kind in ("h-type", "f-type")
+    for res in (active, interior):
+        assert res.success, res.message
+        assert res.max_defect() <= 1e-8 and np.max(np.abs(res.u)) <= 100.0 * (1 + 1e-8)
+    assert interior.objective == pytest.approx(active.objective, rel=1e-6)
 
 
 class _NumpySin(torch.autograd.Function):
@@ -435,7 +443,7 @@ def test_capped_nonconvex_qps_fall_back_to_the_projected_hessian():
     res = solve_trajectory(
         _cartpole_problem(),
         method="hermite_simpson",
-        options=SQPOptions(qp_nonconvex_iterations=1, max_iterations=6),
+        options=SQPOptions(qp_nonconvex_iterations=1, max_iterations=6, bounds="active_set"),
     )
     assert res.status is SQPStatus.MAX_ITERATIONS
     assert [r.hessian_modification for r in res.history] == ["projection"] * 6
@@ -495,15 +503,22 @@ def test_inertia_test_matches_the_reduced_hessian_eigenvalues(row_scale):
     assert checked == 7
 
 
-def test_restart_at_the_optimum_with_zero_multipliers_stays_there(swingup):
+@pytest.mark.parametrize("bounds, budget", [("active_set", 5), ("interior_point", 12)])
+def test_restart_at_the_optimum_with_zero_multipliers_stays_there(swingup, bounds, budget):
     """With a penalty that could shrink towards zero at feasible points (it fell to 1e-323),
-    a restart at the optimum with zero multipliers walked away from it; the filter keeps it."""
+    a restart at the optimum with zero multipliers walked away from it; the filter keeps it
+    (the interior-point SQP re-runs its barrier sequence from μ_0, hence the larger budget)."""
     p = _cartpole_problem()
-    res = solve_trajectory(p, method="hermite_simpson", initial_guess=(swingup.x, swingup.u))
+    res = solve_trajectory(
+        p,
+        method="hermite_simpson",
+        initial_guess=(swingup.x, swingup.u),
+        options=SQPOptions(bounds=bounds),
+    )
     assert res.success, res.message
     assert res.objective == pytest.approx(swingup.objective, rel=1e-8)
     np.testing.assert_allclose(res.x, swingup.x, atol=1e-5)
-    assert res.iterations <= 5
+    assert res.iterations <= budget
 
 
 def test_infeasible_is_never_declared_at_a_feasible_point():
@@ -512,7 +527,7 @@ def test_infeasible_is_never_declared_at_a_feasible_point():
     max defect 1.3e-8 with the objective equal to IPOPT's)."""
     nlp = _CircleNLP()
     z = np.array([0.6, 0.8])  # on the circle: c(z) = 0
-    solver = sqp_module._SQP(nlp, z, SQPOptions())
+    solver = sqp_module.SQPBase(nlp, z, SQPOptions(bounds="active_set"))
     ce, Je = nlp.element_jacobians(z)
     status, message = solver._restoration(ce.ravel(), Je, nlp.objective(z), 1.0, "line search")
     assert status is SQPStatus.LINE_SEARCH_FAILURE, message

@@ -9,6 +9,7 @@ Typical use::
 """
 
 from .nlp import (
+    BoundTreatment,
     HessianApproximation,
     IterationRecord,
     SQPOptions,
@@ -40,4 +41,5 @@ __all__ = [
     "SQPTimings",
     "IterationRecord",
     "HessianApproximation",
+    "BoundTreatment",
 ]

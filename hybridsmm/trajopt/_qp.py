@@ -56,6 +56,8 @@ __all__: list[str] = []
 #: (~ σ / λ_min) stays below ~1e12. A σ tied to 1/max|J|² instead (the former rule) shrank
 #: with large Jacobian entries and reported positive-definite reduced Hessians as indefinite.
 FINSLER_SIGMA_FACTOR = 1e6
+#: ProxQP's ``eps_dual_inf`` for the equality-constrained QPs (its default: 1e-4)
+EQ_DUAL_INFEASIBILITY_TOLERANCE = 1e-14
 
 
 class SparsePattern:
@@ -197,9 +199,15 @@ class SubproblemQP:
             self._band_rows = (
                 self._band + self._K._indices - np.repeat(np.arange(n), np.diff(self._K._indptr))
             )
-        self._qp: dict[bool, object] = {False: None, True: None}
+        self._qp: dict[str, object] = {}
         self._max_iter = options.qp_max_iterations
         self._last: dict | None = None
+        #: multiplies the cost Hessian (an objective scaling of the caller)
+        self.cost_scale = 1.0
+        #: ``(n,)`` added to the Hessian diagonal (an interior-point method's barrier term
+        #: :math:`\Sigma`); zeros for the active-set SQP
+        self.extra_diagonal = np.zeros(n)
+        self._C_none = sp.csc_matrix((0, self.nl))
 
     def assemble(
         self, z: np.ndarray, element_jac: np.ndarray, blocks: np.ndarray | None
@@ -214,9 +222,11 @@ class SubproblemQP:
         """
         jv = np.r_[element_jac.ravel(), self._lin_vals]
         self._av = np.r_[jv, self._copy_vals]
-        cost = self._nlp.cost_hessian(z).tocoo().data[self._cost_mask]
+        cost = self.cost_scale * self._nlp.cost_hessian(z).tocoo().data[self._cost_mask]
         blk = np.zeros(int(self._block_mask.sum())) if blocks is None else blocks[self._block_mask]
-        self._hv = np.r_[cost, blk, np.full(self.nl, self.options.hessian_regularization)]
+        diag = np.full(self.nl, self.options.hessian_regularization)
+        diag[: self.n] += self.extra_diagonal
+        self._hv = np.r_[cost, blk, diag]
         return self._J.matrix(jv)
 
     def hessian_scale(self) -> float:
@@ -243,7 +253,7 @@ class SubproblemQP:
             active: indices of the variables at an active bound.
         """
         n = self.n
-        cost = self._nlp.cost_hessian(z).tocoo().data
+        cost = self.cost_scale * self._nlp.cost_hessian(z).tocoo().data
         Hmax = max(
             float(np.max(np.abs(blocks), initial=0.0)), float(np.max(np.abs(cost), initial=0.0))
         )
@@ -253,7 +263,7 @@ class SubproblemQP:
         Kb = sigma * np.einsum("kri,krj->kij", Jn, Jn)
         ci = self._curv_pos
         Kb[:, ci[:, None], ci[None, :]] += blocks
-        diag = np.full(n, self.options.hessian_regularization)
+        diag = self.options.hessian_regularization + self.extra_diagonal
         diag[active] += sigma
         K = self._K.matrix(np.r_[cost, Kb.ravel(), sigma * self._AtA, diag])
         try:
@@ -294,7 +304,20 @@ class SubproblemQP:
         lo, hi = self._box(z)
         g = np.r_[g, np.zeros(self._src.size)]
         H, A = self._H[False].matrix(self._hv), self._A[False].matrix(self._av)
-        self._last = dict(H=H, g=g, A=A, C=self._C[False], l=lo, u=hi, elastic=False)
+        self._last = dict(H=H, g=g, A=A, C=self._C[False], l=lo, u=hi, elastic=False, key="plain")
+        return self._run(self._lifted_rhs(-c), update_all=True)
+
+    def solve_equality(
+        self, g: np.ndarray, c: np.ndarray, max_iterations: int | None = None
+    ) -> QPStep:
+        r"""Solve the QP without the bounds, :math:`\min_d \tfrac12 d^\top H d + g^\top d`
+        s.t. :math:`J d = -c` (an interior-point method's Newton step, the bounds being in
+        its barrier term and :attr:`extra_diagonal`); ``QPStep.w`` is zero."""
+        self._set_budget(max_iterations)
+        g = np.r_[g, np.zeros(self._src.size)]
+        H, A = self._H[False].matrix(self._hv), self._A[False].matrix(self._av)
+        e = np.zeros(0)
+        self._last = dict(H=H, g=g, A=A, C=self._C_none, l=e, u=e, elastic=False, key="eq")
         return self._run(self._lifted_rhs(-c), update_all=True)
 
     def solve_elastic(self, g: np.ndarray, c: np.ndarray, z: np.ndarray, rho: float) -> QPStep:
@@ -316,7 +339,7 @@ class SubproblemQP:
         H = self._H[True].matrix(np.r_[hv, np.full(me, slack_weight)])
         A = self._A[True].matrix(np.r_[self._av, -np.ones(me)])
         g = np.r_[g, np.zeros(me)]
-        self._last = dict(H=H, g=g, A=A, C=self._C[True], l=lo, u=hi, elastic=True)
+        self._last = dict(H=H, g=g, A=A, C=self._C[True], l=lo, u=hi, elastic=True, key="relaxed")
         return self._run(self._lifted_rhs(-c), update_all=True)
 
     def _set_budget(self, max_iterations: int | None) -> None:
@@ -340,29 +363,29 @@ class SubproblemQP:
         last, opts = self._last, self.options
         qp = proxsuite.proxqp.sparse.QP(last["H"].shape[0], self.ml, last["C"].shape[0])
         qp.settings.eps_abs = opts.qp_tolerance
-        qp.settings.eps_rel = 0.0
+        qp.settings.eps_rel = opts.qp_tolerance  # relative too: |x| ~ 1e3 meets no 1e-10
         qp.settings.verbose = False
         qp.settings.default_mu_eq = opts.qp_mu_eq
-        qp.init(last["H"], last["g"], last["A"], b, last["C"], last["l"], last["u"])
+        if last["key"] == "eq":
+            # an equality-constrained QP whose Hessian is positive definite on the null space
+            # of A (the caller's inertia correction) is bounded; ProxQP's unboundedness test
+            # (eps_dual_inf 1e-4) misfires on its near-singular or indefinite full Hessian
+            qp.settings.eps_dual_inf = EQ_DUAL_INFEASIBILITY_TOLERANCE
+        C, lo, hi = (last[k] if last["C"].shape[0] else None for k in ("C", "l", "u"))
+        qp.init(last["H"], last["g"], last["A"], b, C, lo, hi)
         return qp
 
     def _run(self, b: np.ndarray, update_all: bool) -> QPStep:
         last = self._last
-        elastic = last["elastic"]
-        qp = self._qp[elastic]
+        elastic, key = last["elastic"], last["key"]
+        qp = self._qp.get(key)
         for attempt in range(2 if self.options.qp_cold_retry else 1):
             if qp is None or attempt == 1:  # first use, or a cold retry after a failure
-                qp = self._qp[elastic] = self._new_qp(b)
+                qp = self._qp[key] = self._new_qp(b)
             elif update_all:
+                C, lo, hi = (last[k] if last["C"].shape[0] else None for k in ("C", "l", "u"))
                 qp.update(
-                    last["H"],
-                    last["g"],
-                    last["A"],
-                    b,
-                    last["C"],
-                    last["l"],
-                    last["u"],
-                    update_preconditioner=elastic,
+                    last["H"], last["g"], last["A"], b, C, lo, hi, update_preconditioner=elastic
                 )
             else:
                 qp.update(b=b)
@@ -383,7 +406,8 @@ class SubproblemQP:
                 break
         curvature = self.curvature(res.x[: self.n])
         w = np.zeros(self.n)
-        w[self.bounded] = res.z[: self.bounded.size]
+        if last["C"].shape[0]:
+            w[self.bounded] = res.z[: self.bounded.size]
         y = res.y[self._nlp_rows].copy()
         infeasible = res.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE
         return QPStep(

@@ -134,13 +134,16 @@ class StructuredNLP(ABC):
 class SQPStatus(enum.Enum):
     r"""How an SQP run ended; only ``CONVERGED`` is a success.
 
-    * ``CONVERGED``: KKT residual ≤ ``tolerance`` and max defect ≤ ``feasibility_tolerance``.
+    * ``CONVERGED``: KKT residual ≤ ``tolerance`` and max defect ≤ ``feasibility_tolerance``
+      (interior point: IPOPT's scaled optimality error, :mod:`hybridsmm.trajopt.interior`).
     * ``MAX_ITERATIONS``: ``max_iterations`` (SQP and restoration iterations) reached.
     * ``INFEASIBLE``: the restoration phase stopped at a stationary point of the constraint
       violation :math:`\tfrac12\|c\|^2` on the bounds with :math:`\|c\|_\infty` above
       tolerance: the constraints are (locally) infeasible. Never reported at a feasible point.
     * ``LINE_SEARCH_FAILURE``: the restoration phase could not reduce the violation although
-      the point is not stationary for it (numerical trouble: bad scaling, NaN regions).
+      the point is not stationary for it (numerical trouble: bad scaling, NaN regions), or
+      (interior point) at a feasible point no step is acceptable and the optimality error
+      stalls above ``tolerance`` (round-off).
     * ``QP_FAILURE``: ProxQP failed on a convex subproblem (the restoration QP or a plain QP
       on PSD-projected curvature).
     """
@@ -170,6 +173,20 @@ class HessianApproximation(enum.Enum):
     GAUSS_NEWTON = "gauss_newton"
 
 
+class BoundTreatment(enum.Enum):
+    r"""How the SQP handles the variable bounds :math:`\ell \le z \le u`.
+
+    * ``INTERIOR_POINT``: a logarithmic barrier with primal-dual bound multipliers (IPOPT's
+      method, :mod:`hybridsmm.trajopt.interior`); each subproblem is an equality-constrained
+      QP, feasible whenever the constraint Jacobian has full row rank.
+    * ``ACTIVE_SET``: the bounds are inequality rows of each QP (:mod:`hybridsmm.trajopt.sqp`);
+      a linearisation that cannot meet the bounds sends the solver to restoration.
+    """
+
+    INTERIOR_POINT = "interior_point"
+    ACTIVE_SET = "active_set"
+
+
 @dataclass
 class SQPOptions:
     """Options of :func:`hybridsmm.trajopt.solve_nlp`.
@@ -179,6 +196,7 @@ class SQPOptions:
         tolerance: on the KKT residual (max of stationarity and complementarity, ∞-norm).
         feasibility_tolerance: on the constraint violation (∞-norm).
         hessian: a :class:`HessianApproximation` or its string value.
+        bounds: a :class:`BoundTreatment` or its string value (default: interior point).
         armijo: η, the sufficient-decrease constant of the filter's f-type steps (W&B eq.
             (20)) and of the restoration line search; backtrack: step shrink factor;
             min_step: smallest step length tried (the filter's own α_min may be larger).
@@ -210,6 +228,7 @@ class SQPOptions:
     tolerance: float = 1e-6
     feasibility_tolerance: float = 1e-8
     hessian: HessianApproximation | str = HessianApproximation.EXACT
+    bounds: BoundTreatment | str = BoundTreatment.INTERIOR_POINT
     armijo: float = 1e-4
     backtrack: float = 0.5
     min_step: float = 1e-8
@@ -224,6 +243,7 @@ class SQPOptions:
 
     def __post_init__(self) -> None:
         self.hessian = parse_enum(HessianApproximation, self.hessian, "Hessian approximation")
+        self.bounds = parse_enum(BoundTreatment, self.bounds, "bound treatment")
         _check_options(self)
 
 

@@ -1,6 +1,9 @@
 r"""A sparse SQP for structured NLPs: ProxQP subproblems, a filter line search, restoration.
 
-Each iteration at :math:`(z, y, w)`:
+This module is the active-set SQP (``SQPOptions(bounds="active_set")``, the bounds being rows
+of each QP) and the machinery both treatments share (curvature, inertia correction, filter,
+restoration); the default interior-point treatment of the bounds is
+:mod:`hybridsmm.trajopt.interior`. Each active-set iteration at :math:`(z, y, w)`:
 
 1. derivatives: :math:`c(z)`, element Jacobians, :math:`\nabla f`; KKT residuals
    :math:`\|\nabla f + J^\top y + w\|_\infty` (stationarity), complementarity and
@@ -49,6 +52,7 @@ from ._curvature import ElementBFGS, psd_projection
 from ._derivatives import check_finite
 from ._qp import QPStep, SubproblemQP
 from .nlp import (
+    BoundTreatment,
     HessianApproximation,
     IterationRecord,
     SQPOptions,
@@ -193,7 +197,12 @@ def solve_nlp(
     if z.shape != (nlp.num_variables,):
         raise ShapeError(f"initial guess must have shape ({nlp.num_variables},), got {z.shape}")
     check_finite(z, "initial guess")
-    solver = _SQP(nlp, np.clip(z, nlp.lower, nlp.upper), opts)
+    if opts.bounds is BoundTreatment.INTERIOR_POINT:
+        from .interior import InteriorPointSQP  # a subclass of SQPBase (defined below)
+
+        solver = InteriorPointSQP(nlp, np.clip(z, nlp.lower, nlp.upper), opts)
+    else:
+        solver = SQPBase(nlp, np.clip(z, nlp.lower, nlp.upper), opts)
     if multipliers is not None:
         y0, w0 = (np.asarray(a, dtype=np.float64) for a in multipliers)
         if y0.shape != solver.y.shape or w0.shape != solver.w.shape:
@@ -202,7 +211,7 @@ def solve_nlp(
                 f"got {y0.shape} and {w0.shape}"
             )
         check_finite(np.r_[y0, w0], "initial multipliers")
-        solver.y, solver.w = y0.copy(), w0.copy()
+        solver.warm_start(y0.copy(), w0.copy())
     result = solver.run()
     logger.info(
         "sqp %s after %d iterations: f=%.8e kkt=%.2e max defect=%.2e (%.3f s)",
@@ -225,8 +234,10 @@ def solve_nlp(
     return result
 
 
-class _SQP:
-    """State of one SQP run: iterate, multipliers, filter, QP workspace, BFGS blocks."""
+class SQPBase:
+    """State of one SQP run: iterate, multipliers, filter, QP workspace, BFGS blocks; its
+    :meth:`run` is the active-set SQP (module docstring), :class:`~hybridsmm.trajopt.interior.
+    InteriorPointSQP` the barrier variant."""
 
     def __init__(self, nlp: StructuredNLP, z: np.ndarray, opts: SQPOptions) -> None:
         self.nlp, self.opts, self.z = nlp, opts, z
@@ -247,6 +258,10 @@ class _SQP:
         self.active = np.zeros(0, dtype=np.int64)
         self.filter: list[tuple[float, float]] = []
         self.theta_max = self.theta_min = np.inf
+
+    def warm_start(self, y: np.ndarray, w: np.ndarray) -> None:
+        """Start from the multipliers ``y (m,)``, ``w (n,)`` (e.g. a previous result's)."""
+        self.y, self.w = y, w
 
     # -- main loop ---------------------------------------------------------------------
     def run(self) -> SQPResult:

@@ -1,0 +1,382 @@
+r"""The SQP's interior-point treatment of the bounds (IPOPT's primal-dual barrier method).
+
+Used by :func:`hybridsmm.trajopt.solve_nlp` when ``SQPOptions.bounds`` is
+``"interior_point"`` (the default). The bounds :math:`\ell \le z \le u` leave the QP and enter
+a logarithmic barrier (Wächter & Biegler, Math. Prog. 106 (2006) 25-57, "W&B" below):
+
+.. math::
+
+    \min_z\ \varphi_\mu(z) = \sigma_f f(z) - \mu \sum_i \ln(z_i - \ell_i)
+        - \mu \sum_i \ln(u_i - z_i) \quad\text{s.t.}\quad c(z) = 0,
+
+solved approximately for a decreasing sequence of barrier parameters :math:`\mu`. Each
+iteration is one primal-dual Newton step: the equality-constrained QP
+
+.. math::
+
+    \min_d\ \tfrac12 d^\top (W + \Sigma + \delta I) d + \nabla\varphi_\mu^\top d
+    \quad\text{s.t.}\quad J d = -c,
+
+with :math:`\Sigma = \mathrm{diag}(v_L / (z - \ell) + v_U / (u - z))` (W&B eq. (13)), solved
+by ProxQP with no inequality rows. With the dynamics' Jacobian of full row rank this QP is
+feasible at *every* iterate, which an active-set linearisation with bounds is not (the
+double cart-pole's straight-line guess has an infeasible linearised swing-up under
+:math:`|u| \le 200`): bounds can no more make a subproblem infeasible, they only shorten
+the step through the fraction-to-the-boundary rule (W&B eq. (15)). The bound multipliers
+follow from the step (eq. (12)), the same filter line search as the active-set SQP accepts
+trial points on the pair :math:`(\theta, \varphi_\mu)`, the inertia correction keeps
+:math:`W + \Sigma` positive definite on the null space of :math:`J`, and the restoration
+phase of :mod:`hybridsmm.trajopt.sqp` takes over when no step length is acceptable.
+
+The objective is scaled by :math:`\sigma_f = \min(1, g_{\max} / \|\nabla f(z_0)\|_\infty)`
+(IPOPT's gradient-based scaling, ``nlp_scaling_max_gradient`` = 100), so that :math:`\mu`
+and the tolerances mean the same on a cost of 1e5 as on one of 1; results (objective,
+multipliers) are reported unscaled. Convergence is IPOPT's: the scaled optimality error
+:math:`E_0 \le` ``tolerance`` (W&B eq. (5): stationarity divided by :math:`s_d`,
+complementarity by :math:`s_c`) and :math:`\|c\|_\infty \le` ``feasibility_tolerance``.
+The bounds are relaxed by ``BOUND_RELAX_FACTOR`` relative (IPOPT's ``bound_relax_factor``)
+so that points on a bound stay strictly interior: the returned point may exceed a bound by
+that much (IPOPT's default too; projecting it back would reopen the defects).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ._curvature import psd_projection
+from ._qp import QPStep
+from .nlp import HessianApproximation, SQPResult, SQPStatus
+from .sqp import THETA_MAX_FACTOR, THETA_MIN_FACTOR, SQPBase
+
+__all__: list[str] = []
+
+_EPS = np.finfo(float).eps
+
+# -- IPOPT's constants (W&B 2006 §3.2, §3.6 and the IPOPT options of the same name) -------
+#: μ_0 (``mu_init``)
+MU_INIT = 0.1
+#: κ_μ, θ_μ of the monotone (Fiacco–McCormick) update μ ← min(κ_μ μ, μ^θ_μ), eq. (7)
+MU_LINEAR_DECREASE = 0.2
+MU_SUPERLINEAR_POWER = 1.5
+#: κ_ε: the barrier problem counts as solved when E_μ ≤ κ_ε μ (``barrier_tol_factor``)
+BARRIER_TOL_FACTOR = 10.0
+#: τ_min of the fraction-to-the-boundary rule τ = max(τ_min, 1 - μ), eq. (8)
+TAU_MIN = 0.99
+#: κ_Σ: the bound multipliers stay within [μ / (κ_Σ s), κ_Σ μ / s], eq. (16)
+KAPPA_SIGMA = 1e10
+#: κ_1 = κ_2 of the initial push into the interior (``bound_push``, ``bound_frac``), §3.6
+BOUND_PUSH = 1e-2
+#: relative relaxation of the bounds (``bound_relax_factor``)
+BOUND_RELAX_FACTOR = 1e-8
+#: s_max of the scaled optimality error, eq. (5)
+S_MAX = 100.0
+#: g_max of the gradient-based objective scaling (``nlp_scaling_max_gradient``)
+SCALING_MAX_GRADIENT = 100.0
+#: a step with max_i |d_i| / (1 + |z_i|) below this multiple of the machine epsilon is
+#: "tiny" and taken in full without a line search (W&B §3.9)
+TINY_STEP_FACTOR = 10.0
+#: consecutive multiplier-only iterations (a failed line search at a feasible point)
+#: without a decrease of the optimality error before the run stops
+MULTIPLIER_STALL_LIMIT = 2
+
+
+class InteriorPointSQP(SQPBase):
+    """State of one interior-point run (module docstring)."""
+
+    def __init__(self, nlp, z, opts) -> None:
+        super().__init__(nlp, z, opts)
+        lo, hi = nlp.lower, nlp.upper
+        self.z_given = z.copy()
+        self.has_lo, self.has_hi = np.isfinite(lo), np.isfinite(hi)
+        self.lo = np.where(self.has_lo, lo - BOUND_RELAX_FACTOR * np.maximum(1.0, np.abs(lo)), 0)
+        self.hi = np.where(self.has_hi, hi + BOUND_RELAX_FACTOR * np.maximum(1.0, np.abs(hi)), 0)
+        # push into the interior (§3.6): p = min(κ_1 max(1, |bound|), κ_2 (u - l))
+        width = np.where(self.has_lo & self.has_hi, hi - lo, np.inf)
+        p_lo = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(lo)), BOUND_PUSH * width)
+        p_hi = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(hi)), BOUND_PUSH * width)
+        z = z.copy()
+        with np.errstate(invalid="ignore"):  # inf - inf where a bound is absent
+            z = np.where(self.has_lo, np.maximum(z, lo + p_lo), z)
+            z = np.where(self.has_hi, np.minimum(z, hi - p_hi), z)
+        fixed = self.has_lo & self.has_hi & (width <= 0)
+        z[fixed] = lo[fixed]
+        self.z = z
+        self.mu = MU_INIT
+        # bound multipliers on the central path, v s = μ_0 (IPOPT's bound_mult_init_method
+        # "mu-based"); the "constant" 1 gives Σ = 1/s, which on a cost as small as the
+        # acrobot's (Q = R = 1e-3) damps the input steps and costs ~10x the iterations
+        sL, sU = self._slacks(z)
+        self.vL = np.where(self.has_lo, MU_INIT / sL, 0.0)
+        self.vU = np.where(self.has_hi, MU_INIT / sU, 0.0)
+        self.mu_min = opts.tolerance / (BARRIER_TOL_FACTOR + 1.0)  # IPOPT's mu_min rule
+        g0 = nlp.gradient(z)
+        gmax = float(np.max(np.abs(g0), initial=0.0))
+        self.f_scale = min(1.0, SCALING_MAX_GRADIENT / gmax) if gmax > 0 else 1.0
+        self.qp.cost_scale = self.f_scale
+        self.stalls = 0
+        self.last_kkt = np.inf
+
+    def warm_start(self, y: np.ndarray, w: np.ndarray) -> None:
+        """Start from multipliers of the unscaled NLP (a previous result's): the primal point
+        is kept as given (no push into the interior: it is inside the relaxed bounds) and the
+        barrier starts at μ_min, as a solve from a converged point should end at once
+        (IPOPT's warm-start options do the same with a small push and μ)."""
+        s = self.f_scale
+        self.z = self.z_given
+        self.mu = self.mu_min
+        self.y = s * y
+        sL, sU = self._slacks(self.z)  # inactive bounds: on the central path, v s = μ
+        self.vL = np.where(self.has_lo, np.maximum(s * -w, self.mu / sL), 0.0)
+        self.vU = np.where(self.has_hi, np.maximum(s * w, self.mu / sU), 0.0)
+
+    # -- barrier quantities -------------------------------------------------------------
+    def _slacks(self, z):
+        sL = np.where(self.has_lo, z - self.lo, 1.0)
+        sU = np.where(self.has_hi, self.hi - z, 1.0)
+        return sL, sU
+
+    def _phi(self, z, f) -> float:
+        """Scaled barrier objective φ_μ (inf outside the relaxed bounds)."""
+        sL, sU = self._slacks(z)
+        if np.any(sL <= 0.0) or np.any(sU <= 0.0):
+            return np.inf
+        barrier = np.log(sL[self.has_lo]).sum() + np.log(sU[self.has_hi]).sum()
+        return self.f_scale * f - self.mu * float(barrier)
+
+    def _trial(self, z_t):  # the filter's second coordinate is φ_μ
+        c_t = self.nlp.constraints(z_t)
+        theta_t = float(np.abs(c_t).sum())
+        return (
+            self._phi(z_t, self.nlp.objective(z_t)),
+            c_t,
+            (theta_t if np.isfinite(theta_t) else np.inf),
+        )
+
+    def _errors(self, g, J, c, mu: float) -> tuple[float, float, float]:
+        """Scaled stationarity, complementarity (of the μ-perturbed conditions) and
+        ‖c‖∞ at the current iterate (W&B eq. (5))."""
+        n, m = self.nlp.num_variables, self.nlp.num_constraints
+        sL, sU = self._slacks(self.z)
+        vsum = float(np.abs(self.vL).sum() + np.abs(self.vU).sum())
+        s_d = max(S_MAX, (float(np.abs(self.y).sum()) + vsum) / max(1, m + 2 * n)) / S_MAX
+        s_c = max(S_MAX, vsum / max(1, 2 * n)) / S_MAX
+        r = self.f_scale * g + J.T @ self.y - self.vL + self.vU
+        stat = float(np.max(np.abs(r), initial=0.0)) / s_d
+        compL = np.where(self.has_lo, self.vL * sL - mu, 0.0)
+        compU = np.where(self.has_hi, self.vU * sU - mu, 0.0)
+        comp = max(np.max(np.abs(compL), initial=0.0), np.max(np.abs(compU), initial=0.0)) / s_c
+        return stat, float(comp), float(np.max(np.abs(c), initial=0.0))
+
+    def _fraction_to_boundary(self, x, dx, mask, tau) -> float:
+        """Largest α ∈ (0, 1] with x + α dx ≥ (1 - τ) x on ``mask`` (x > 0), eq. (15)."""
+        neg = mask & (dx < 0.0)
+        if not np.any(neg):
+            return 1.0
+        return float(min(1.0, np.min(-tau * x[neg] / dx[neg])))
+
+    def _primal_alpha(self, z, d, tau) -> float:
+        sL, sU = self._slacks(z)
+        return min(
+            self._fraction_to_boundary(sL, d, self.has_lo, tau),
+            self._fraction_to_boundary(sU, -d, self.has_hi, tau),
+        )
+
+    # -- main loop ---------------------------------------------------------------------
+    def run(self) -> SQPResult:
+        nlp, opts, T, clock, qp = self.nlp, self.opts, self.timings, self.clock, self.qp
+        t_start = time.perf_counter()
+        status, message, kkt = SQPStatus.MAX_ITERATIONS, "", np.inf
+        mu_min = self.mu_min
+        with clock.phase("other"):
+            with clock.phase("derivatives"):
+                ce, Je, g, c, f = self._evaluate(self.z)
+            theta0 = float(np.abs(c).sum())
+            self._reset_filter(theta0)
+            while True:
+                with clock.phase("hessian"):
+                    blocks = self._curvature(Je)
+                    J = qp.assemble(self.z, Je, blocks)
+                stat, comp, primal = self._errors(g, J, c, 0.0)
+                kkt = max(stat, comp)
+                if kkt <= opts.tolerance and primal <= opts.feasibility_tolerance:
+                    status, message = SQPStatus.CONVERGED, "KKT conditions satisfied"
+                    break
+                if len(self.history) >= opts.max_iterations:
+                    message = f"no convergence in {len(self.history)} iterations"
+                    break
+                # barrier update (W&B §3.1, Algorithm A step A.3): possibly several at once
+                while self.mu > mu_min and max(self._errors(g, J, c, self.mu)) <= (
+                    BARRIER_TOL_FACTOR * self.mu
+                ):
+                    self._decrease_mu(mu_min, theta0)
+                sL, sU = self._slacks(self.z)
+                sigma = np.where(self.has_lo, self.vL / sL, 0.0) + np.where(
+                    self.has_hi, self.vU / sU, 0.0
+                )
+                gphi = (
+                    self.f_scale * g
+                    - np.where(self.has_lo, self.mu / sL, 0.0)
+                    + np.where(self.has_hi, self.mu / sU, 0.0)
+                )
+                qp.extra_diagonal = sigma
+                with clock.phase("hessian"):
+                    J = qp.assemble(self.z, Je, blocks)
+                    how, shift = self._convexify(Je, blocks)
+                step, how = self._newton_step(gphi, c, Je, blocks, how)
+                phi = self._phi(self.z, f)
+                found = None
+                if step.ok:
+                    with clock.phase("line_search"):
+                        found = self._barrier_search(phi, c, gphi, J, step)
+                if found is None and step.ok and primal <= opts.feasibility_tolerance:
+                    # a feasible point where no step length is acceptable: the primal step is
+                    # round-off; restoration has nothing to restore. Move the multipliers only.
+                    self.stalls = self.stalls + 1 if kkt >= self.last_kkt else 0
+                    if self.stalls >= MULTIPLIER_STALL_LIMIT:
+                        status, message = (
+                            SQPStatus.LINE_SEARCH_FAILURE,
+                            (
+                                f"at a feasible point (|c|_inf = {primal:.1e}) no step is "
+                                f"acceptable and the optimality error stalls at {kkt:.2e} "
+                                f"(tolerance {opts.tolerance:.0e}): round-off limits the solve"
+                            ),
+                        )
+                        break
+                    self.last_kkt = kkt
+                    self._record(f, c, kkt, self.z, 0.0, "multipliers", phi, 0.0, 0, how, shift)
+                    self._bound_multiplier_step(self.z, step.d, sL, sU)
+                    self.y = step.y.copy()
+                    self._decrease_mu(mu_min, theta0)
+                elif found is None:
+                    reason = "qp" if not step.ok else "line search"
+                    qp.extra_diagonal = np.zeros(nlp.num_variables)
+                    with clock.phase("restoration"):
+                        outcome = self._restoration(c, Je, phi, kkt, reason)
+                    if outcome is not None:
+                        status, message = outcome
+                        break
+                    self._reset_bound_multipliers()
+                else:
+                    z_new, used, alpha, kind, phi_t, theta_t = found
+                    self._record(
+                        f, c, kkt, z_new, alpha, kind, phi_t, theta_t, used.iterations, how, shift
+                    )
+                    self._bound_multiplier_step(z_new, used.d, sL, sU)
+                    self.previous = (self.z, Je)
+                    self.z = z_new
+                    self.y += alpha * (used.y - self.y)
+                with clock.phase("derivatives"):
+                    ce, Je, g, c, f = self._evaluate(self.z)
+        T.total = time.perf_counter() - t_start
+        T.other += max(0.0, T.total - T.parts_sum())
+        s = self.f_scale
+        return SQPResult(
+            status=status,
+            z=self.z,
+            objective=float(f),
+            kkt_residual=kkt,
+            constraint_violation=c,
+            multipliers=self.y / s,
+            bound_multipliers=(self.vU - self.vL) / s,
+            iterations=len(self.history),
+            history=self.history,
+            timings=T,
+            message=message,
+        )
+
+    def _decrease_mu(self, mu_min: float, theta0: float) -> None:
+        """μ ← max(μ_min, min(κ_μ μ, μ^θ_μ)) (W&B eq. (7)); a new barrier problem gets a
+        new filter."""
+        self.mu = max(mu_min, min(MU_LINEAR_DECREASE * self.mu, self.mu**MU_SUPERLINEAR_POWER))
+        self._reset_filter(theta0)
+
+    def _mark_active(self, z: np.ndarray) -> None:  # no active set: the barrier holds bounds
+        self.active = np.zeros(0, dtype=np.int64)
+
+    def _reset_filter(self, theta0: float) -> None:
+        self.filter = []
+        self.theta_max = THETA_MAX_FACTOR * max(1.0, theta0)
+        self.theta_min = THETA_MIN_FACTOR * max(1.0, theta0)
+
+    def _reset_bound_multipliers(self) -> None:
+        """After restoration: multipliers consistent with the barrier, v = μ / s (the
+        central path), since the restoration phase moved z without them."""
+        sL, sU = self._slacks(self.z)
+        self.vL = np.where(self.has_lo, self.mu / sL, 0.0)
+        self.vU = np.where(self.has_hi, self.mu / sU, 0.0)
+        self.previous = None
+
+    def _bound_multiplier_step(self, z_new, d, sL, sU) -> None:
+        """Bound multipliers along the primal-dual step (W&B eq. (12)) with their own
+        fraction-to-the-boundary step, then the κ_Σ safeguard (eq. (16))."""
+        tau = max(TAU_MIN, 1.0 - self.mu)
+        dvL = np.where(self.has_lo, self.mu / sL - self.vL - self.vL / sL * d, 0.0)
+        dvU = np.where(self.has_hi, self.mu / sU - self.vU + self.vU / sU * d, 0.0)
+        a = min(
+            self._fraction_to_boundary(self.vL, dvL, self.has_lo, tau),
+            self._fraction_to_boundary(self.vU, dvU, self.has_hi, tau),
+        )
+        vL, vU = self.vL + a * dvL, self.vU + a * dvU
+        nL, nU = self._slacks(z_new)
+        mu = self.mu
+        self.vL = np.where(
+            self.has_lo, np.clip(vL, mu / (KAPPA_SIGMA * nL), KAPPA_SIGMA * mu / nL), 0.0
+        )
+        self.vU = np.where(
+            self.has_hi, np.clip(vU, mu / (KAPPA_SIGMA * nU), KAPPA_SIGMA * mu / nU), 0.0
+        )
+
+    def _newton_step(self, gphi, c, Je, blocks, how) -> tuple[QPStep, str]:
+        """The equality-constrained QP (convex on the null space of J after the inertia
+        correction, so with the full budget); re-solved on PSD-projected blocks if it fails."""
+        opts, qp = self.opts, self.qp
+        exact = opts.hessian is HessianApproximation.EXACT and blocks is not None
+        with self.clock.phase("qp"):
+            step = qp.solve_equality(gphi, c)
+        if not step.ok and exact and how != "projection":
+            with self.clock.phase("hessian"):
+                qp.assemble(self.z, Je, psd_projection(blocks))
+            how = "projection"
+            with self.clock.phase("qp"):
+                step = qp.solve_equality(gphi, c)
+        return step, how
+
+    def _barrier_search(self, phi, c, gphi, J, step: QPStep):
+        """Filter line search on (θ, φ_μ) from the fraction-to-the-boundary step length,
+        with one second-order correction at the first trial (W&B §2.3, §3.4)."""
+        opts, z, d = self.opts, self.z, step.d
+        tau = max(TAU_MIN, 1.0 - self.mu)
+        theta = float(np.abs(c).sum())
+        gd = float(gphi @ d)
+        alpha_min = max(self._alpha_min(theta, gd), opts.min_step)
+        alpha_max = self._primal_alpha(z, d, tau)
+        if np.max(np.abs(d) / (1.0 + np.abs(z))) < TINY_STEP_FACTOR * _EPS:
+            phi_t, _, theta_t = self._trial(z + alpha_max * d)
+            if np.isfinite(phi_t):
+                return z + alpha_max * d, step, alpha_max, "tiny", phi_t, theta_t
+        alpha = alpha_max
+        while alpha >= alpha_min:
+            z_t = z + alpha * d
+            phi_t, c_t, theta_t = self._trial(z_t)
+            kind = self._acceptable(alpha, phi, theta, gd, phi_t, theta_t)
+            if not kind and alpha == alpha_max and opts.second_order_correction:
+                if theta_t >= theta and np.all(np.isfinite(c_t)):
+                    with self.clock.phase("qp"):
+                        soc = self.qp.resolve(alpha * (J @ d) - c_t)
+                    if soc.ok:
+                        a_s = self._primal_alpha(z, soc.d, tau)
+                        z_s = z + a_s * soc.d
+                        phi_s, _, theta_s = self._trial(z_s)
+                        kind_s = self._acceptable(alpha, phi, theta, gd, phi_s, theta_s)
+                        if kind_s:
+                            if kind_s == "h-type":
+                                self._add_to_filter(phi, theta)
+                            return z_s, soc, a_s, kind_s + " soc", phi_s, theta_s
+            if kind:
+                if kind == "h-type":
+                    self._add_to_filter(phi, theta)
+                return z_t, step, alpha, kind, phi_t, theta_t
+            alpha *= opts.backtrack
+        return None
