@@ -27,6 +27,7 @@ from hybridsmm.trajopt import (
     StructuredNLP,
     TrajectoryProblem,
     TrajectorySolution,
+    make_transcription,
     solve_nlp,
     solve_trajectory,
 )
@@ -601,3 +602,82 @@ def test_rk4_shooting_substeps_match_the_integrator():
     np.testing.assert_allclose(J[0], fd, rtol=1e-6, atol=1e-7)
     with pytest.raises(InvalidValueError):
         RK4Shooting(problem, substeps=0)
+
+
+# -- the interior-point treatment of the bounds (issue 13) ------------------------------------
+def _true_swingup(name, method, **kw):
+    from hybridsmm import systems
+
+    problem = TrajectoryProblem.swingup(systems.load(name).true_model, name, **kw)
+    return make_transcription(problem, method)
+
+
+def test_interior_point_solves_the_double_cartpole_swingup_from_the_straight_line():
+    """The active-set SQP's linearisation at the straight-line guess cannot meet |u| <= 200
+    (every QP infeasible, restoration creeps: no convergence in 200 iterations); the barrier
+    steps converge to IPOPT's optimum (f = 290916.9, benchmarks/bench_trajopt_suite.py)."""
+    nlp = _true_swingup("double_cartpole", "hermite_simpson")
+    res = solve_nlp(nlp, nlp.initial_guess(), SQPOptions(max_iterations=100))
+    assert res.status is SQPStatus.CONVERGED, res.message
+    assert res.objective == pytest.approx(290916.9, rel=1e-6)
+    assert res.max_defect() <= SQPOptions().feasibility_tolerance
+    _, u = nlp.unpack(res.z)
+    assert np.max(np.abs(u)) <= 200.0 * (1 + 1e-8)  # the relaxed bound, IPOPT's 1e-8
+
+
+def test_interior_point_equality_qps_survive_a_near_singular_hessian():
+    """Furuta, RK4 shooting, all-zero guess: ProxQP's unboundedness test (eps_dual_inf 1e-4)
+    declared the bounded equality QP dual infeasible near the optimum and the run ended in a
+    line-search failure; IPOPT reaches f = 0.16021."""
+    nlp = _true_swingup("furuta", "rk4_shooting")
+    res = solve_nlp(nlp, np.zeros(nlp.num_variables), SQPOptions(max_iterations=200))
+    assert res.status is SQPStatus.CONVERGED, res.message
+    assert res.objective == pytest.approx(0.160213, rel=1e-4)
+
+
+def test_central_path_bound_multipliers_keep_small_costs_fast():
+    """Acrobot, RK4 shooting, straight line (Q = R = 1e-3): bound multipliers started at 1
+    (Σ = 1/s on u) damped the input steps, 200 iterations without convergence (IPOPT with that
+    start: 158); started on the central path v s = μ_0 the solve takes ~15 iterations."""
+    nlp = _true_swingup("acrobot", "rk4_shooting")
+    res = solve_nlp(nlp, nlp.initial_guess(), SQPOptions(max_iterations=200))
+    assert res.status is SQPStatus.CONVERGED, res.message
+    assert res.objective == pytest.approx(0.248054, rel=1e-4)
+    assert res.iterations <= 30
+
+
+def test_interior_point_kkt_conditions_hold_at_the_returned_point():
+    """Stationarity, complementarity (sign of the bound multipliers) and feasibility of the
+    unscaled NLP at the interior-point result, with the bound active (|u| <= 10)."""
+    nlp = _true_swingup("furuta", "hermite_simpson", u_limit=10.0)
+    res = solve_nlp(nlp, nlp.initial_guess(), SQPOptions(max_iterations=200))
+    assert res.status is SQPStatus.CONVERGED, res.message
+    z, y, w = res.z, res.multipliers, res.bound_multipliers
+    _, Je = nlp.element_jacobians(z)
+    B, mr, _ = Je.shape
+    J = np.zeros((nlp.num_constraints, nlp.num_variables))
+    rows = np.arange(B * mr).reshape(B, mr)
+    J[rows[:, :, None], nlp.element_cols[:, None, :]] = Je
+    J[B * mr :] = nlp.linear_matrix.toarray()
+    stat = nlp.gradient(z) + J.T @ y + w
+    assert np.max(np.abs(stat)) <= 1e-5 * max(1.0, np.max(np.abs(nlp.gradient(z))))
+    assert res.max_defect() <= SQPOptions().feasibility_tolerance
+    to_lower, to_upper = z - nlp.lower, nlp.upper - z
+    gap = np.minimum(to_lower, to_upper)
+    assert np.any(gap <= 1e-3)  # the bound binds at the optimum (to within the barrier's μ/v)
+    assert np.all(np.abs(w) * np.minimum(gap, 1.0) <= 1e-6)  # complementarity
+    assert np.all(w[to_lower < to_upper] <= 0.0) and np.all(w[to_upper < to_lower] >= 0.0)
+    assert res.objective == pytest.approx(0.20427, rel=1e-3)  # IPOPT's
+
+
+def test_ill_conditioned_newton_systems_fall_back_to_a_direct_kkt_solve():
+    """Cart-pole, Hermite–Simpson, |u| <= 50: with inputs at the bound the barrier term spans
+    ~15 orders of magnitude, ProxQP's iterations stalled on the equality QPs and the run ended
+    INFEASIBLE (the former active-set SQP: QP_FAILURE); the direct KKT solve takes over and the
+    run reaches IPOPT's optimum f = 31543.5."""
+    nlp = _true_swingup("cartpole", "hermite_simpson", u_limit=50.0)
+    res = solve_nlp(nlp, nlp.initial_guess(), SQPOptions(max_iterations=200))
+    assert res.status is SQPStatus.CONVERGED, res.message
+    assert res.objective == pytest.approx(31543.5, rel=1e-5)
+    _, u = nlp.unpack(res.z)
+    assert np.max(np.abs(u)) == pytest.approx(50.0, rel=1e-4)  # the bound is active

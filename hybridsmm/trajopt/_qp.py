@@ -58,6 +58,9 @@ __all__: list[str] = []
 FINSLER_SIGMA_FACTOR = 1e6
 #: ProxQP's ``eps_dual_inf`` for the equality-constrained QPs (its default: 1e-4)
 EQ_DUAL_INFEASIBILITY_TOLERANCE = 1e-14
+#: relative residual below which a direct KKT solve counts as a solution (the LU of an
+#: ill-conditioned KKT matrix, cond ~1e12 here, loses ~12 of 16 digits)
+DIRECT_RESIDUAL_TOLERANCE = 1e-6
 
 
 class SparsePattern:
@@ -208,6 +211,7 @@ class SubproblemQP:
         #: :math:`\Sigma`); zeros for the active-set SQP
         self.extra_diagonal = np.zeros(n)
         self._C_none = sp.csc_matrix((0, self.nl))
+        self._direct = None  # the LU of the last equality QP's KKT matrix, if ProxQP failed
 
     def assemble(
         self, z: np.ndarray, element_jac: np.ndarray, blocks: np.ndarray | None
@@ -318,7 +322,43 @@ class SubproblemQP:
         H, A = self._H[False].matrix(self._hv), self._A[False].matrix(self._av)
         e = np.zeros(0)
         self._last = dict(H=H, g=g, A=A, C=self._C_none, l=e, u=e, elastic=False, key="eq")
-        return self._run(self._lifted_rhs(-c), update_all=True)
+        self._direct = None
+        b = self._lifted_rhs(-c)
+        step = self._run(b, update_all=True)
+        if not step.ok:  # ProxQP's iterations stall on an ill-conditioned KKT matrix
+            self._direct = self._factorise_kkt(H, A)
+            if self._direct is not None:
+                step = self._solve_direct(b)
+        return step
+
+    def _factorise_kkt(self, H: sp.csc_matrix, A: sp.csc_matrix):
+        r"""Sparse LU of the KKT matrix :math:`[[H, A^\top], [A, 0]]` of the equality QP
+        (``None`` if singular): the fallback when ProxQP does not converge, which happens
+        when the barrier term makes :math:`H` span ~15 orders of magnitude. The KKT system of
+        an equality-constrained QP is a linear system; IPOPT solves it the same way."""
+        Hf = H + sp.triu(H, 1).T
+        K = sp.bmat([[Hf, A.T], [A, None]], format="csc")
+        try:
+            return spla.splu(K, permc_spec="COLAMD")
+        except RuntimeError:  # exactly singular
+            return None
+
+    def _solve_direct(self, b: np.ndarray) -> QPStep:
+        last, nl = self._last, self.nl
+        sol = self._direct.solve(np.r_[-last["g"], b])
+        x, y = sol[:nl], sol[nl:]
+        H, A = last["H"], last["A"]
+        Hf = H + sp.triu(H, 1).T
+        scale = 1.0 + max(np.max(np.abs(last["g"])), np.max(np.abs(b), initial=0.0))
+        res = max(
+            np.max(np.abs(A @ x - b), initial=0.0),
+            np.max(np.abs(Hf @ x + last["g"] + A.T @ y), initial=0.0),
+        )
+        ok = bool(np.all(np.isfinite(sol)) and res <= DIRECT_RESIDUAL_TOLERANCE * scale)
+        curvature = self.curvature(x[: self.n]) if ok else np.nan
+        return QPStep(
+            ok, x[: self.n].copy(), y[self._nlp_rows].copy(), np.zeros(self.n), 0, False, curvature
+        )
 
     def solve_elastic(self, g: np.ndarray, c: np.ndarray, z: np.ndarray, rho: float) -> QPStep:
         r"""Solve the elastic QP: the plain QP's objective plus :math:`\tfrac{\rho}{2}\|s\|^2`
@@ -352,6 +392,8 @@ class SubproblemQP:
 
     def resolve(self, rhs: np.ndarray) -> QPStep:
         """Re-solve the last QP with a new right-hand side ``J d = rhs`` (SOC)."""
+        if self._direct is not None and self._last["key"] == "eq":
+            return self._solve_direct(self._lifted_rhs(rhs))
         return self._run(self._lifted_rhs(rhs), update_all=False)
 
     def _lifted_rhs(self, rhs: np.ndarray) -> np.ndarray:
