@@ -30,8 +30,12 @@ largest state error at the segment ends is reported; a converged plan whose erro
 (C: both converged to objectives within ``SAME_OPTIMUM_RTOL``; R, P: medians of ours/IPOPT
 over the cases both solved).
 
-Run: ``python benchmarks/bench_trajopt_suite.py [--systems cartpole,furuta] [--cases line,ulim]
-[--quick] [--json out.json]``
+Both solvers get the same iteration budget (``--max-iterations``, default 1000). With
+``--records run.jsonl`` each case's record is appended as it finishes and a restarted run
+skips the cases already there (the full matrix takes about an hour on two cores).
+
+Run: ``python benchmarks/bench_trajopt_suite.py [--records run.jsonl] [--systems cartpole]
+[--cases line,ulim] [--quick] [--json out.json]``
 """
 
 from __future__ import annotations
@@ -66,13 +70,14 @@ SPURIOUS_ERROR = 0.5
 SPURIOUS_RATIO = 10.0
 #: RK4 substeps per segment for the re-integration check
 SUBSTEPS = 20
-MAX_ITERATIONS = 200
+#: iteration budget of both solvers (the same for both: IPOPT needs up to ~500 iterations on
+#: some of these problems, and so do we)
+MAX_ITERATIONS = 1000
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0,
     "print_time": False,
     "ipopt.tol": 1e-8,
     "ipopt.constr_viol_tol": 1e-8,
-    "ipopt.max_iter": 1000,
     "ipopt.linear_solver": "mumps",
     "ipopt.hessian_approximation": "exact",
 }
@@ -257,9 +262,9 @@ def reintegration_error(problem: TrajectoryProblem, method: str, x, u) -> float:
     return float(np.max(err)) if np.all(np.isfinite(err)) else float("inf")
 
 
-def run_ours(nlp, z0) -> dict:
+def run_ours(nlp, z0, max_iterations: int = MAX_ITERATIONS) -> dict:
     t = time.perf_counter()
-    res = solve_nlp(nlp, z0, SQPOptions(max_iterations=MAX_ITERATIONS))
+    res = solve_nlp(nlp, z0, SQPOptions(max_iterations=max_iterations))
     wall = time.perf_counter() - t
     tm = res.timings
     parts = {
@@ -313,6 +318,19 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--no-ipopt", action="store_true", help="run ours only")
     ap.add_argument("--json", type=Path, default=None, help="write all figures here")
     ap.add_argument(
+        "--records",
+        type=Path,
+        default=None,
+        help="append each case's record to this JSON-lines file as it finishes; cases already "
+        "in it are not solved again (a resumable run)",
+    )
+    ap.add_argument(
+        "--max-iterations",
+        type=int,
+        default=MAX_ITERATIONS,
+        help="iteration budget of both solvers (default: %(default)s)",
+    )
+    ap.add_argument(
         "--reuse-ipopt",
         type=Path,
         default=None,
@@ -342,6 +360,13 @@ def main(argv: list[str] | None = None) -> dict:
     selected = {s for s in args.cases.split(",") if s}
     cases = make_cases(selected, args.quick)
     records = []
+    done = {}
+    if args.records is not None and args.records.exists():
+        for line in args.records.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[r["system"], r["method"], r["case"]] = r
+    ipopt_options = dict(IPOPT_OPTIONS, **{"ipopt.max_iter": args.max_iterations})
     cached = {}
     if args.reuse_ipopt is not None:
         for r in json.loads(args.reuse_ipopt.read_text())["records"]:
@@ -359,6 +384,9 @@ def main(argv: list[str] | None = None) -> dict:
         check_dynamics(system, f, rng)
         for method in args.methods.split(","):
             for case in cases:
+                if (name, method, case["name"]) in done:
+                    records.append(done[name, method, case["name"]])
+                    continue
                 problem = make_problem(system, case)
                 nlp = make_transcription(problem, method)
                 z0 = initial_guess(nlp, case)
@@ -368,9 +396,9 @@ def main(argv: list[str] | None = None) -> dict:
                 elif not args.no_ipopt:
                     w, J, g = casadi_nlp(nlp, f)
                     rec["copy_error"] = check_nlp(nlp, ca.Function("fg", [w], [J, g]), rng)
-                    solver = ca.nlpsol("s", "ipopt", {"x": w, "f": J, "g": g}, IPOPT_OPTIONS)
+                    solver = ca.nlpsol("s", "ipopt", {"x": w, "f": J, "g": g}, ipopt_options)
                     rec["ipopt"] = run_ipopt(solver, nlp, z0)
-                rec["ours"] = run_ours(nlp, z0)
+                rec["ours"] = run_ours(nlp, z0, args.max_iterations)
                 for who in ("ours", "ipopt"):
                     r = rec.get(who)
                     if r is not None and "z" in r:
@@ -378,6 +406,9 @@ def main(argv: list[str] | None = None) -> dict:
                         r["plan_error"] = reintegration_error(problem, method, x, u)
                 annotate(rec)
                 records.append(rec)
+                if args.records is not None:
+                    with args.records.open("a") as fh:
+                        fh.write(json.dumps(rec) + "\n")
                 o, p = rec["ours"], rec.get("ipopt")
                 ip = (
                     f"{p['status'][:16]:>16s} {p['objective']:12.5g} {p['iterations']:4d} "
