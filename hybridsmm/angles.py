@@ -54,7 +54,8 @@ def state_difference(
     """``x1 - x2`` with angular differences wrapped to [-pi, pi).
 
     Args:
-        x1, x2: ``(..., nq)`` or ``(..., 2 nq)``, broadcastable.
+        x1: ``(..., nq)`` or ``(..., 2 nq)``.
+        x2: same trailing size as ``x1``, broadcastable with it.
         angle_mask: ``(nq,)`` booleans.
     """
     d = x1 - x2

@@ -27,7 +27,7 @@ term             options
                  ``learned`` (MLP), ``known+residual``, ``friction+residual``
 ``armature``     ``None`` (no armature term), numbers (known: Pinocchio's
                  ``model.armature``, fused ABA), ``learnable`` (positive, started from
-                 the data), or a :class:`~hybridsmm.components.JointArmature` (e.g.
+                 the data), or a :class:`~hybridsmm.components.physical.JointArmature` (e.g.
                  learnable from a prior)
 ===============  =====================================================================
 
@@ -90,7 +90,8 @@ def smmc(
     ``CholeskyMassMatrixNet(diag_init=...)``.
 
     Args:
-        nq, nu: coordinates and inputs.
+        nq: number of coordinates.
+        nu: number of inputs.
         hidden: widths of every network.
         activation: their activation.
         angle_mask: ``(nq,)`` True for angular coordinates (wrapped errors).
@@ -181,7 +182,10 @@ def from_urdf(
 
     Args:
         system: a :class:`~hybridsmm.systems.System`, a bundled name, or a URDF path.
-        mass, potential, input, dissipation: term options (module docstring table).
+        mass: option of the mass-matrix term (module docstring table).
+        potential: option of the potential term (module docstring table).
+        input: option of the input-matrix term (module docstring table).
+        dissipation: option of the dissipation term (module docstring table).
         hidden: widths of the learned terms (default: the paper's for this system).
         activation: activation of the learned terms.
         variant: variant when ``system`` is a bundled name.

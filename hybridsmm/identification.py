@@ -2,9 +2,9 @@ r"""Identified physical parameters of a trained model, and a URDF that carries t
 
 A hybrid model built from a URDF may learn physical terms: gear ratios
 (:class:`~hybridsmm.components.SelectionInputMatrix` with ``learnable_gear``), joint
-armature (:class:`~hybridsmm.components.JointArmature`), viscous and Coulomb joint friction
+armature (:class:`~hybridsmm.components.physical.JointArmature`), viscous and Coulomb joint friction
 (:class:`~hybridsmm.components.JointFriction`) and the bodies' inertial parameters
-(:class:`~hybridsmm.components.InertialParameters`). :func:`identified_parameters` reads
+(:class:`~hybridsmm.components.physical.InertialParameters`). :func:`identified_parameters` reads
 them (the trainers put them in ``TrainingResult.physical_parameters``) and
 :func:`write_identified_urdf` writes a copy of the URDF with them.
 """

@@ -40,7 +40,8 @@ def prediction_loss(pred: torch.Tensor, target: torch.Tensor, angle_mask) -> tor
     r"""Per-sample loss :math:`\frac1H \sum_{k=1}^{H} \|x_k \ominus \hat x_k\|_2^2`.
 
     Args:
-        pred, target: ``(N, H, 2 nq)`` predicted and true states (``H = 1``: one step).
+        pred: ``(N, H, 2 nq)`` predicted states (``H = 1``: one step).
+        target: ``(N, H, 2 nq)`` true states.
         angle_mask: ``(nq,)`` booleans (angular differences wrapped), or None.
 
     Returns:

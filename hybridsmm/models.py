@@ -144,9 +144,9 @@ class DynamicsModel(nn.Module, ABC):
         The unchecked fast path (what a model implements): the caller guarantees that
         ``q``, ``v`` are ``(..., nq)``, ``u`` is ``(..., nu)``, their batch shapes
         broadcast, and every entry is finite; nothing here checks shape, dtype or
-        finiteness. :meth:`acceleration` is the checked entry point for users; rollouts,
-        trainers and linearisations that validate their inputs once call this one at every
-        step.
+        finiteness. :meth:`~hybridsmm.models.DynamicsModel.acceleration` is the checked entry
+        point for users; rollouts, trainers and linearisations that validate their inputs
+        once call this one at every step.
         """
 
     @property

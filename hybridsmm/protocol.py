@@ -59,8 +59,8 @@ __all__ = [
 
 _PI = math.pi
 
-#: input magnitude limit of every task [N or N·m]: the trajectory optimiser's bound and the
-#: evaluation rollout's clip, :math:`|u| \le 200`
+#: input magnitude limit of every task [N or N·m], both the trajectory optimiser's bound and
+#: the evaluation rollout's clip, :math:`|u| \le 200`
 U_LIMIT = 200.0
 
 #: swing-up planning horizon T [s]
@@ -127,12 +127,12 @@ SWINGUP_TASKS: MappingProxyType[str, SwingUpTask] = MappingProxyType(
 )
 
 _W = (1e-3, 1e-2, 0.1, 0.5, 1.0, 10.0, 100.0, 1e3, 1e4)
-#: the paper's TVLQR weight grid: Q = q I, R = r I, Q_F = qf I (9 x 9 x 6 = 486 combinations)
+#: the paper's TVLQR weight grid of Q = q I, R = r I, Q_F = qf I (9 x 9 x 6 = 486 combinations)
 TVLQR_GRID: MappingProxyType[str, tuple[float, ...]] = MappingProxyType(
     {"q": _W, "r": _W, "qf": (1.0, 10.0, 100.0, 1e3, 1e4, 1e6)}
 )
 
-#: TVLQR weight grids by name: the paper's 486 combinations and two small ones for quick runs
+#: TVLQR weight grids by name (the paper's 486 combinations and two small ones for quick runs)
 TVLQR_GRIDS: MappingProxyType[str, MappingProxyType[str, tuple[float, ...]]] = MappingProxyType(
     {
         "paper": TVLQR_GRID,

@@ -93,7 +93,8 @@ class DataScales:
     Attributes:
         q_shift: ``(nq,)`` mean position (0 for periodic angles) [rad or m].
         q_scale: ``(nq,)`` length scale :math:`\ell` (std; 1 rad for periodic angles).
-        v_shift: ``(nq,)`` mean velocity; v_scale: ``(nq,)`` its std [rad/s or m/s].
+        v_shift: ``(nq,)`` mean velocity [rad/s or m/s].
+        v_scale: ``(nq,)`` std of the velocity [rad/s or m/s].
         u_scale: ``(nu,)`` RMS input (no shift: :math:`B(q) u` stays linear in ``u``).
         a_scale: ``(nq,)`` std of the acceleration estimate :math:`(\dot q' - \dot q)/\Delta t`.
     """

@@ -46,7 +46,7 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-#: URDF variants of the bundled systems: frictionless (paper) or with joint friction
+#: URDF variants of the bundled systems, frictionless (paper) or with joint friction
 VARIANTS = ("paper", "friction")
 
 #: names of the bundled systems (one per task of :data:`hybridsmm.protocol.SWINGUP_TASKS`)
@@ -107,7 +107,8 @@ class System:
         urdf_path: the URDF file.
         robot: the :class:`~hybridsmm.pinocchio.PinocchioRobot`.
         actuated_joints: names of the actuated joints (one input each).
-        x_start, x_goal: ``(2 nq,)`` start and goal states of the swing-up task.
+        x_start: ``(2 nq,)`` start state of the swing-up task.
+        x_goal: ``(2 nq,)`` goal state of the swing-up task.
         u_limit: input magnitude limit used when evaluating controllers, in the units of
             ``u`` (actuator units when ``gear`` is not 1).
         gear: ``(nu,)`` gear ratio :math:`G_j` of each actuator (joint torque
@@ -187,7 +188,7 @@ class System:
 
     @cached_property
     def true_model(self) -> StructuredMechanicalModel:
-        r"""True continuous dynamics: Pinocchio :math:`M, C, V` (with the robot's armature),
+        r"""True continuous dynamics from Pinocchio :math:`M, C, V` (with the robot's armature),
         the geared selection :math:`B = S\\,\\mathrm{diag}(G)`, and the
         URDF's joint friction :math:`\tilde F = -b\dot q - c\tanh(\dot q/0.01)` (fixed).
 
@@ -399,11 +400,14 @@ def from_urdf(
     Args:
         path: the URDF file.
         actuated: actuated joints; default: from ``<transmission>``, else all joints.
-        x_start, x_goal: optional ``(2 nq,)`` task states (default zeros).
+        x_start: optional ``(2 nq,)`` start state of the task (default zeros).
+        x_goal: optional ``(2 nq,)`` goal state of the task (default zeros).
         u_limit: input limit for evaluation [N or N·m] (default
             :data:`hybridsmm.protocol.U_LIMIT`), in the units of ``u``.
-        validate, allow: as in :func:`load`.
-        gear, armature: as in :func:`load`.
+        validate: as in :func:`load`.
+        allow: as in :func:`load`.
+        gear: as in :func:`load`.
+        armature: as in :func:`load`.
         name: the system's name (default: the file stem); datasets made for this system
             carry it.
     """

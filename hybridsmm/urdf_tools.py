@@ -384,7 +384,8 @@ def write_urdf_parameters(
     """Write a copy of a URDF with actuator, friction and mass values replaced.
 
     Args:
-        path: source URDF; out_path: where to write (through the one atomic writer).
+        path: source URDF.
+        out_path: where to write (through the one atomic writer).
         gear: ``{joint: ratio}`` written to ``<mechanicalReduction>`` (a
             ``SimpleTransmission`` is added for a joint without one).
         dynamics: ``{joint: (damping, friction)}`` for ``<dynamics>`` (None keeps a value).

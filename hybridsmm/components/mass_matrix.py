@@ -6,9 +6,10 @@ r"""Mass-matrix components: the :math:`M(q)\ddot q + C(q,\dot q)\dot q` side of 
     C(q, \dot q)\dot q = \dot M \dot q - \tfrac12 \frac{\partial}{\partial q}
     \left(\dot q^\top M(q) \dot q\right)
 
-A component implements :meth:`MassMatrix.mass_matrix`; the kinetic energy, the Coriolis
-force, the Cholesky factor and the solve are derived on the base class and overridden
-where an implementation can do better.
+A component implements
+:meth:`MassMatrix.mass_matrix() <hybridsmm.components.MassMatrix.mass_matrix>`; the kinetic
+energy, the Coriolis force, the Cholesky factor and the solve are derived on the base class
+and overridden where an implementation can do better.
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ def coriolis_force_autograd(
 
     Args:
         mass_matrix: callable ``q -> M(q)``, ``(..., n) -> (..., n, n)``.
-        q, v: ``(..., n)``.
+        q: ``(..., n)`` positions.
+        v: ``(..., n)`` velocities.
         create_graph: keep the graph so the result is differentiable (training).
 
     Returns:

@@ -307,7 +307,7 @@ class JointArmature(nn.Module):
 class ArmatureMassMatrix(PinocchioMassMatrix):
     r""":math:`M(q) = M_{\text{links}}(q) + \mathrm{diag}(a)` from a URDF plus a
     :class:`JointArmature`, through Pinocchio's ``model.armature`` (CRBA and ABA add it), so
-    a model with a Pinocchio potential on :attr:`robot` keeps the fused ABA path;
+    a model with a Pinocchio potential on its ``robot`` keeps the fused ABA path;
     :math:`C(q,\dot q)\dot q` is the links' (the armature is constant). Differentiable
     w.r.t. a learnable armature (:math:`\partial\ddot q/\partial a = -M^{-1}
     \mathrm{diag}(\ddot q)`).

@@ -1,8 +1,9 @@
 r"""Potential components: the :math:`\nabla V(q)` term of the SMM.
 
-A component implements :meth:`Potential.potential` (:math:`V(q)` [J]); the gradient
-:math:`\nabla V(q)` (a generalised force [N·m or N]) is derived by autograd on the base
-class and overridden with a closed form where an implementation has one.
+A component implements
+:meth:`Potential.potential() <hybridsmm.components.Potential.potential>` (:math:`V(q)` [J]);
+the gradient :math:`\nabla V(q)` (a generalised force [N·m or N]) is derived by autograd on
+the base class and overridden with a closed form where an implementation has one.
 """
 
 from __future__ import annotations

@@ -33,8 +33,8 @@ centrifugal coupling :math:`\propto \dot\theta^2\dot\alpha\sin\alpha\cos\alpha`,
 while the arm turns slowly). By default :math:`E` is divided by the model's
 :math:`\operatorname{mean}\operatorname{diag} M_{pp}(q_g)`: a learned SMM is identified
 only up to a common scale of :math:`M, V, B, \tilde F`, and the normalised energy makes the
-gains independent of it. :func:`swing_up_policy` wraps it with an LQR at the goal in
-a :class:`~hybridsmm.control.policies.SwitchingPolicy` with hysteresis.
+gains independent of it. :func:`~hybridsmm.control.swing_up_policy` wraps it with an LQR at
+the goal in a :class:`~hybridsmm.control.policies.SwitchingPolicy` with hysteresis.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ from .policies import Controller, SwitchingPolicy
 __all__ = ["EnergySwingUp", "swing_up_policy", "ENERGY_LAWS"]
 
 _log = logging.getLogger(__name__)
-#: pumping laws of :class:`EnergySwingUp`: saturated sign law or linear law
+#: pumping laws of :class:`EnergySwingUp`, the saturated sign law or the linear law
 ENERGY_LAWS = ("sign", "linear")
 
 
@@ -66,7 +66,10 @@ class EnergySwingUp(Controller):
         x_goal: ``(2 nq,)`` upright goal; :math:`E_g = E(x_g)`.
         actuated: actuated coordinates (default: the model's selection matrix).
         k_energy: :math:`k_E` (> 0).
-        kp, kd: regulation gains of the actuated coordinates (scalars or ``(na,)``).
+        kp: proportional regulation gain of the actuated coordinates [1/s²] (scalar or
+            ``(na,)``).
+        kd: derivative regulation gain of the actuated coordinates [1/s] (scalar or
+            ``(na,)``).
         a_max: saturation of the commanded actuated acceleration (``None``: none).
         law: ``"sign"`` (default; kicks a system at rest) or ``"linear"``.
         energy: ``"passive"`` (default) or ``"total"``.
@@ -74,7 +77,8 @@ class EnergySwingUp(Controller):
             M_{pp}(q_g)` (all of :math:`M` for ``"total"``), which makes the gains
             independent of the scale that a learned SMM leaves free (:math:`M, V, B` and
             :math:`\tilde F` scaled together give the same :math:`\ddot q`).
-        dt, u_limit: see :class:`~hybridsmm.control.policies.Controller`.
+        dt: time per step index [s] (see :class:`~hybridsmm.control.Controller`).
+        u_limit: saturation (see :class:`~hybridsmm.control.Policy`).
     """
 
     def __init__(
@@ -209,14 +213,16 @@ def swing_up_policy(
         x_goal: ``(2 nq,)``.
         actuated: actuated coordinates (default: the model's selection matrix).
         dt: control period [s] (zero-order hold on the plant).
-        Q, R: LQR weights.
-        r_in, r_out: switch radii.
+        Q: LQR state weight.
+        R: LQR input weight.
+        r_in: inner switch radius (see :class:`~hybridsmm.control.SwitchingPolicy`).
+        r_out: outer switch radius, ``>= r_in``.
         weights: ``(2 nq,)`` :math:`W` (default ones).
         u_limit: saturation of the switched output (the parts do not clip, so the
             returned policy's ``saturation`` report counts every clipped step).
         lqr_model: linearise another model for the LQR (default ``model``).
         u_goal: input at the goal for the LQR (default zero; ``"equilibrium"``: the one that
-            holds the goal on the LQR's model, see :func:`~hybridsmm.control.lqr.lqr`).
+            holds the goal on the LQR's model, see :func:`~hybridsmm.control.lqr`).
         **energy_kwargs: :class:`EnergySwingUp` options (``k_energy``, ``kp``, ``kd``,
             ``a_max``, ``law``, ``energy``).
 

@@ -46,9 +46,12 @@ class RolloutResult:
             ``goal_tol`` for the rest of the rollout [s] (``None``: never).
         diverged: the rollout produced NaN/Inf (the message is in ``error``).
         clipped_fraction: fraction of steps where the rollout's ``u_limit`` clipped the
-            policy's output; saturation: the policy's own report.
+            policy's output.
+        saturation: the policy's own report.
         max_abs_u: largest applied ``|u|``.
-        states, inputs, times: the trajectory (lists, for JSON).
+        states: the trajectory's states (lists, for JSON).
+        inputs: the trajectory's applied inputs (lists, for JSON).
+        times: the trajectory's times [s] (a list, for JSON).
     """
 
     system: str

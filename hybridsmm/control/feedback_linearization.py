@@ -59,7 +59,10 @@ class SinusoidalReference:
     r"""Reference :math:`q_d(t) = c + a \sin(\omega t + \varphi)` with exact derivatives.
 
     Args:
-        amplitude, frequency [rad/s], phase [rad], offset: scalars or ``(nq,)``.
+        amplitude: :math:`a`, scalar or ``(nq,)``.
+        frequency: :math:`\omega` [rad/s], scalar or ``(nq,)``.
+        phase: :math:`\varphi` [rad], scalar or ``(nq,)``.
+        offset: :math:`c`, scalar or ``(nq,)``.
     """
 
     def __init__(self, amplitude, frequency, phase=0.0, offset=0.0):
@@ -79,7 +82,8 @@ class SinusoidalReference:
 
 
 def require_structure(model: DynamicsModel, what: str) -> None:
-    """Raise :class:`StructureError` unless ``model`` is a control-affine structured model."""
+    """Raise :class:`~hybridsmm.exceptions.StructureError` unless ``model`` is a
+    control-affine structured model."""
     if not getattr(model, "has_structure", False):
         raise StructureError(
             f"{what} needs M(q), C(q,q̇)q̇, ∇V(q), F̃ and B(q), but {type(model).__name__} has "
@@ -162,7 +166,8 @@ class ComputedTorqueController(_Tracking):
     Args:
         model: a control-affine :class:`~hybridsmm.models.StructuredMechanicalModel`.
         reference: callable ``t -> (q_d, q̇_d, q̈_d)`` (e.g. :class:`SinusoidalReference`).
-        kp [1/s²], kd [1/s]: gains, scalars or ``(nq,)``.
+        kp: proportional gain [1/s²], scalar or ``(nq,)``.
+        kd: derivative gain [1/s], scalar or ``(nq,)``.
         dt: step of the policy's time index [s].
         u_limit: saturation (``None``: none).
         cond_max: largest accepted condition number of ``B(q)``.
@@ -230,8 +235,13 @@ class LocalAffineComputedTorque(_Tracking):
 
     Args:
         model: any :class:`~hybridsmm.models.DynamicsModel`.
-        reference, kp, kd, dt, u_limit, cond_max, angle_mask: as
-            :class:`ComputedTorqueController`.
+        reference: as in :class:`ComputedTorqueController`.
+        kp: as in :class:`ComputedTorqueController`.
+        kd: as in :class:`ComputedTorqueController`.
+        dt: as in :class:`ComputedTorqueController`.
+        u_limit: as in :class:`ComputedTorqueController`.
+        cond_max: largest accepted condition number of :math:`\hat B`.
+        angle_mask: as in :class:`ComputedTorqueController`.
         iterations: Newton steps (1 = the affine approximation at :math:`u = 0`).
         jacobian: ``"autograd"`` or ``"central"``.
         fd_step: the finite-difference step.
@@ -390,7 +400,8 @@ class PFLController(Controller):
     Args:
         pfl: the inner loop.
         law: callable ``(x, t) -> (..., na)`` commanded acceleration.
-        dt, u_limit: see :class:`~hybridsmm.control.policies.Controller`.
+        dt: time per step index [s] (see :class:`~hybridsmm.control.Controller`).
+        u_limit: saturation (see :class:`~hybridsmm.control.Policy`).
     """
 
     def __init__(self, pfl: PartialFeedbackLinearization, law, dt=0.05, u_limit=None):

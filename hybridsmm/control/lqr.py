@@ -244,7 +244,8 @@ def lqr(
     Args:
         integrator: discrete model, e.g. ``RK4(model, 0.05)``.
         x_goal: ``(2 nq,)`` goal state.
-        Q, R: weights (scalar, diagonal or matrix).
+        Q: state weight (scalar, diagonal or matrix).
+        R: input weight (scalar, diagonal or matrix).
         u_goal: ``(nu,)`` input at the goal (default zero); ``"equilibrium"`` computes it
             with :func:`equilibrium_input`.
         angle_mask: angles wrapped in the error (default: the model's ``angle_mask``).

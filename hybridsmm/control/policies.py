@@ -8,7 +8,7 @@ its ``saturation`` report how often and by how much it had to; a rollout's own `
 clips again on top (the evaluation on the true system reports both).
 
 Continuous-time controllers (:class:`Controller`) implement ``control(x, t)`` and map the
-step index to time with their ``dt``; :func:`closed_loop_rk4` integrates
+step index to time with their ``dt``; :func:`~hybridsmm.control.closed_loop_rk4` integrates
 :math:`\dot x = f(x, \pi(x, t))` with the controller evaluated at every RK4 stage (no
 zero-order hold), which is how the controllers' exact properties are tested.
 """
@@ -207,7 +207,8 @@ class SwitchingPolicy(Policy):
         secondary: e.g. an LQR at the goal.
         x_goal: ``(2 nq,)`` goal state.
         angle_mask: ``(nq,)`` angles wrapped in :math:`x \ominus x_g`.
-        r_in, r_out: radii, ``0 < r_in <= r_out``.
+        r_in: inner radius, ``> 0``.
+        r_out: outer radius, ``>= r_in``.
         weights: optional ``(2 nq,)`` :math:`W` (diagonal).
         u_limit: saturation of the switched output (the inner policies clip too).
     """
@@ -259,7 +260,8 @@ class SwitchingPolicy(Policy):
 
     @property
     def active(self) -> torch.Tensor | None:
-        """Per-sample flag: is the secondary policy in charge (``None`` before the first call)."""
+        """Per-sample flag, True where the secondary policy is in charge (``None`` before the
+        first call)."""
         return self._active
 
     def reset(self):

@@ -42,7 +42,8 @@ def tvlqr_gains(A, B, Q, R, Q_F) -> tuple[np.ndarray, np.ndarray]:
         A: ``(N, nx, nx)``.
         B: ``(N, nx, nu)`` Jacobians at the knots ``k < N``.
         Q: state weight (scalar, ``(nx,)`` or ``(nx, nx)``), PSD.
-        R: input weight, PD. Q_F: terminal weight, PSD.
+        R: input weight, PD.
+        Q_F: terminal weight, PSD.
 
     Returns:
         ``K (N, nu, nx)`` and ``P (N+1, nx, nx)`` with ``P[N] = Q_F``.
@@ -186,7 +187,9 @@ def tvlqr(
         integrator: the design model's discrete step (e.g. ``RK4(learned, 0.05)``).
         xs_nom: ``(N+1, 2 nq)``.
         us_nom: ``(N, nu)``.
-        Q, R, Q_F: weights (the final LQR uses ``Q``, ``R``).
+        Q: running state weight (the final LQR's too).
+        R: running input weight (the final LQR's too).
+        Q_F: terminal weight.
         x_goal: goal (default ``xs_nom[-1]``).
         final_lqr: hand over to an infinite-horizon LQR at the goal after the horizon.
         switch_radius: also hand over once the error to the goal is below this radius.
@@ -216,7 +219,7 @@ class TVLQRLinearization:
     Computed once (:meth:`compute`), it gives the TVLQR policy of any weights
     (:meth:`policy`) without touching the model again: the gains :math:`K_k` of
     :func:`tvlqr_gains` along the nominal and an infinite-horizon LQR
-    (:func:`~hybridsmm.control.lqr.solve_dare`) at :math:`(x_g, u_g)` after the horizon.
+    (:func:`~hybridsmm.control.solve_dare`) at :math:`(x_g, u_g)` after the horizon.
     Plain arrays only, so it can be sent to worker processes.
 
     Attributes:

@@ -167,7 +167,8 @@ class TransitionDataset:
         """Transitions from one's own arrays (numpy or torch).
 
         Args:
-            x, x_next: ``(N, 2 nq)`` states ``[q, q̇]`` before and ``dt`` after each input.
+            x: ``(N, 2 nq)`` states ``[q, q̇]`` before each input.
+            x_next: ``(N, 2 nq)`` states ``dt`` after each input.
             u: ``(N, nu)`` inputs (held over the step), in the units the model will use.
             dt: time step [s].
             system: a :class:`~hybridsmm.systems.System` (gives the angle mask and the
@@ -226,7 +227,10 @@ class TrajectoryDataset:
     Attributes:
         x: states ``(B, T + 1, 2 nq)``.
         u: inputs ``(B, T, nu)`` (zero-order hold).
-        dt, system, angle_mask, meta: as in :class:`TransitionDataset`.
+        dt: as in :class:`TransitionDataset`.
+        system: as in :class:`TransitionDataset`.
+        angle_mask: as in :class:`TransitionDataset`.
+        meta: as in :class:`TransitionDataset`.
 
     Raises:
         DataError: wrong shapes, NaN/Inf, or ``T < 1``.

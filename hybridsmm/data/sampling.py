@@ -76,7 +76,9 @@ def sample_transitions(
         noise_std: σ of the noise added to ``x`` and ``x'``; default the paper's training
             noise (:func:`paper_noise_std`); ``0`` for noiseless data.
         state_range: states uniform on ``[-state_range, state_range]`` in every dimension.
-        u_std, u_clip: inputs :math:`\mathrm{clip}(\mathcal N(0, \sigma_u^2), \pm u_{clip})`.
+        u_std: :math:`\sigma_u` of the inputs
+            :math:`\mathrm{clip}(\mathcal N(0, \sigma_u^2), \pm u_{clip})`.
+        u_clip: their clip :math:`u_{clip}`.
         variant: variant when ``system`` is a name.
         integrator: true-system integrator (``"rk4"`` in the paper).
         substeps: its sub-steps per step of ``dt`` (1 in the paper).
@@ -176,7 +178,8 @@ def sample_trajectories(
             :math:`\mathrm{clip}(\mathcal N(0, \sigma_u^2), \pm u_{clip})` per step.
         x0: optional initial states ``(B, 2 nq)``; default uniform on ``[-x0_range, x0_range]``.
         x0_range: range of the random initial states.
-        u_std, u_clip: random-input distribution.
+        u_std: :math:`\sigma_u` of the random inputs.
+        u_clip: their clip :math:`u_{clip}`.
         noise_std: σ of iid measurement noise added to every stored state.
         variant: variant when ``system`` is a name.
         integrator: true-system integrator.

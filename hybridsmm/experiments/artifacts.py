@@ -51,7 +51,7 @@ _log = logging.getLogger(__name__)
 #: format tag of the trained-model files written by :func:`save_trained_model`
 MODEL_FORMAT = "hybridsmm.trained_model/1"
 
-#: the key of each quantity in a result dict: at its top level (swing-up) or in its
+#: the key of each quantity in a result dict, at its top level (swing-up) or in its
 #: ``"metrics"`` (generalisation). One name per quantity; readers look for no other.
 QUANTITIES: dict[str, str] = {
     "test_mse": "mean summed squared one-step error on the test set (generalisation)",

@@ -7,8 +7,8 @@ squared one-step error, angles wrapped) on the noiseless 32768-transition test s
 .. math::  \mathrm{MSE} = \frac1N\sum_i \|x'_i \ominus f^d_\theta(x_i, u_i)\|^2 .
 
 Results are JSON dicts (config, metrics, training summary, timings);
-:func:`plot_generalization` draws error against ``n_train`` on log–log axes, mean ± std
-over seeds, one line per model kind and one panel per system.
+:func:`~hybridsmm.experiments.plot_generalization` draws error against ``n_train`` on log–log
+axes, mean ± std over seeds, one line per model kind and one panel per system.
 
 Command line::
 
@@ -302,7 +302,7 @@ def run_cell(
 
 def run_cells(params: Sequence[dict], results_dir: str = "results") -> list[dict]:
     """Sweep cells that differ only in ``seed``, trained together
-    (:func:`run_generalization_batch`); one result per cell, in order."""
+    (:func:`~hybridsmm.experiments.run_generalization_batch`); one result per cell, in order."""
     first = {k: v for k, v in params[0].items() if k != "seed"}
     for p in params[1:]:
         if {k: v for k, v in p.items() if k != "seed"} != first:

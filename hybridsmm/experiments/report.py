@@ -91,7 +91,7 @@ def _stats(values: list[float], seeds: list | None = None) -> SeedStats:
     )
 
 
-#: the paper's claim checked by the report: BBNN / SMM-C test MSE at least this at every N
+#: the paper's claim that the report checks, BBNN / SMM-C test MSE at least this at every N
 PAPER_MIN_RATIO = 10.0
 
 

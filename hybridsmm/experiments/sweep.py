@@ -72,13 +72,13 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-#: cell kind -> "module:function" taking the cell's parameters as keywords and returning a
-#: JSON-serialisable dict
+#: cell kind -> ``module:function`` taking the cell's parameters as keywords and returning
+#: a JSON-serialisable dict
 CELL_RUNNERS: dict[str, str] = {
     "generalization": "hybridsmm.experiments.generalization:run_cell",
     "swingup": "hybridsmm.experiments.swingup:run_cell",
 }
-#: cell kind -> "module:function" running several cells that differ only in their seed as
+#: cell kind -> ``module:function`` running several cells that differ only in their seed as
 #: one vectorised training (:class:`~hybridsmm.training.BatchedTrainer`); each result equals
 #: the one-cell runner's up to round-off
 BATCH_RUNNERS: dict[str, str] = {
@@ -116,7 +116,8 @@ class Cell:
 
     @property
     def id(self) -> str:
-        """Stable, readable identifier: the grid coordinates plus a hash of all parameters."""
+        """Stable, readable identifier made of the grid coordinates and a hash of all
+        parameters."""
         p = self.params
         parts = [str(p[k]) for k in ("system", "model", "n_train", "seed") if k in p]
         digest = hashlib.sha1(json.dumps(dict(p), sort_keys=True).encode()).hexdigest()[:8]

@@ -51,8 +51,8 @@ _log = logging.getLogger(__name__)
 #: systems with a swing-up task in the paper's Table 1 (:data:`hybridsmm.protocol.TABLE1_SYSTEMS`)
 SWINGUP_SYSTEMS = protocol.TABLE1_SYSTEMS
 
-#: TVLQR weight grids by name (:data:`hybridsmm.protocol.TVLQR_GRIDS`): ``"paper"`` (486
-#: combinations), ``"small"`` and ``"tiny"`` for quick runs
+#: TVLQR weight grids by name, :data:`hybridsmm.protocol.TVLQR_GRIDS` (``"paper"`` with 486
+#: combinations, ``"small"`` and ``"tiny"`` for quick runs)
 GRIDS = protocol.TVLQR_GRIDS
 
 
@@ -270,7 +270,7 @@ def run_cell(
     """Sweep cell: swing-up with a model trained by the generalization cell of the same
     ``(system, model, n_train, seed)`` (trained here first if its weights are missing;
     ``periodic`` is then the architecture option of
-    :func:`~hybridsmm.experiments.generalization.run_generalization`)."""
+    :func:`~hybridsmm.experiments.run_generalization`)."""
     from .generalization import run_generalization
 
     checkpoint = net = None

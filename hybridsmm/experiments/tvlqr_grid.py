@@ -180,8 +180,10 @@ def tvlqr_grid_search(
         xs_nom: ``(N+1, 2 nq)``.
         us_nom: ``(N, nu)`` nominal from trajectory optimisation.
         dt: step [s].
-        q_values, r_values, qf_values: the grid (default: the paper's
+        q_values: the grid's values of ``q`` (default: the paper's
             :data:`hybridsmm.protocol.TVLQR_GRID`; restrict it for speed).
+        r_values: the grid's values of ``r`` (default: the paper's).
+        qf_values: the grid's values of ``qf`` (default: the paper's).
         steps: evaluation rollout length (protocol: 99 steps).
         u_limit: rollout clipping; ``"system"`` (default): ``system.u_limit`` (200).
         switch_radius: hand over to the final LQR once within it (protocol option: 1.0).

@@ -13,7 +13,7 @@ calling Pinocchio once per sample (a few µs each), which is the limit the bridg
 There is one set of Functions (``hybridsmm.pinocchio._functions``); each takes an
 optional input :math:`\\pi` ``(nb, 10)``, the bodies' inertial parameters, so a robot with
 learnable inertia (:meth:`PinocchioRobot.with_inertial_parameters`, used by
-:class:`~hybridsmm.components.InertialParameters`) and a plain one share them; the
+:class:`~hybridsmm.components.physical.InertialParameters`) and a plain one share them; the
 gradient w.r.t. :math:`\\pi` comes from the joint torque regressor
 :math:`\\tau = Y(q, \\dot q, \\ddot q)\\pi`.
 

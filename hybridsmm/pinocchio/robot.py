@@ -175,7 +175,7 @@ class PinocchioRobot:
 
     @property
     def armature(self) -> np.ndarray:
-        r"""Armature (reflected rotor inertia) per joint, ``(nq,)`` [kg·m² or kg]: Pinocchio's
+        r"""Armature (reflected rotor inertia) per joint ``(nq,)`` [kg·m² or kg], Pinocchio's
         ``model.armature``, added to the diagonal of :math:`M(q)` by CRBA and ABA (zero unless
         set with :meth:`with_armature`; a URDF has no field for it)."""
         if self._armature_source is not None:
@@ -207,7 +207,7 @@ class PinocchioRobot:
 
         Args:
             source: callable returning the current :math:`\pi`, e.g.
-                :meth:`~hybridsmm.components.InertialParameters.dynamic_parameters`.
+                :meth:`~hybridsmm.components.physical.InertialParameters.dynamic_parameters`.
         """
         robot = PinocchioRobot(self.model.copy(), urdf_path=self.urdf_path)
         robot._inertia_source = source
@@ -227,7 +227,7 @@ class PinocchioRobot:
         Args:
             armature: ``(nq,)`` non-negative values [kg·m² for revolute, kg for prismatic
                 joints], or a callable returning the current ``(nq,)`` tensor (a learnable
-                armature, e.g. :class:`~hybridsmm.components.JointArmature`); ``aba`` and
+                armature, e.g. :class:`~hybridsmm.components.physical.JointArmature`); ``aba`` and
                 ``mass_matrix`` are then differentiable w.r.t. it
                 (:math:`\partial\ddot q/\partial a_i = -M^{-1} e_i\,\ddot q_i`,
                 :math:`\partial M/\partial a_i = e_i e_i^\top`).

@@ -68,7 +68,8 @@ def check_jacobian(
     Args:
         fn: callable of tensors returning one tensor.
         inputs: a tensor or a sequence of tensors (float64).
-        atol, rtol: tolerances.
+        atol: absolute tolerance.
+        rtol: relative tolerance.
         eps: finite-difference step.
         name: shown in the error message.
 
@@ -127,7 +128,9 @@ def euler_lagrange_torque(
     Args:
         mass_matrix: ``q (..., nq) -> M (..., nq, nq)``.
         potential: ``q (..., nq) -> V (...)``.
-        q, v, a: position, velocity and acceleration ``(..., nq)`` (float64).
+        q: ``(..., nq)`` positions (float64).
+        v: ``(..., nq)`` velocities (float64).
+        a: ``(..., nq)`` accelerations (float64).
         h: finite-difference step.
 
     Returns:

@@ -153,7 +153,7 @@ class TrainingConfig:
 
     @property
     def decay_epoch(self) -> int:
-        """Resolved epoch of the learning-rate decay (``-1``: none)."""
+        """Resolved epoch of the learning-rate decay (``-1`` for none)."""
         return self.epochs // 2 if self.lr_decay_epoch is None else int(self.lr_decay_epoch)
 
     def lr_at(self, epoch: int) -> float:

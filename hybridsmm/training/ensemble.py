@@ -126,7 +126,9 @@ class Ensemble(nn.Module):
         """Mean and spread of the members' next-state predictions (module docstring).
 
         Args:
-            x: ``(..., 2 nq)`` states; u: ``(..., nu)`` inputs; dt: time step [s];
+            x: ``(..., 2 nq)`` states.
+            u: ``(..., nu)`` inputs.
+            dt: time step [s].
             integrator: the members' integrator (as in training; default RK4).
 
         Returns:

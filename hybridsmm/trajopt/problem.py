@@ -56,11 +56,15 @@ class TrajectoryProblem:
             ``state_derivative(x (..., 2nq), u (..., nu)) -> (..., 2nq)`` in float64.
         x0: ``(nx,)`` start state.
         xg: ``(nx,)`` goal state.
-        horizon: ``T`` [s]. num_knots: ``N`` knots, ``N - 1`` segments.
-        Q: running state weight, ``R``: running input weight (PD), ``QF``: terminal weight;
-            each a scalar (times I), a diagonal vector or a full matrix.
-        u_lower, u_upper: input bounds ``(nu,)`` or scalars (``None``: unbounded).
-        x_lower, x_upper: state bounds at every knot ``(nx,)`` (``None``: unbounded).
+        horizon: ``T`` [s].
+        num_knots: ``N`` knots, ``N - 1`` segments.
+        Q: running state weight; a scalar (times I), a diagonal vector or a full matrix.
+        R: running input weight (PD), in the same forms.
+        QF: terminal weight, in the same forms.
+        u_lower: lower input bounds ``(nu,)`` or a scalar (``None``: unbounded).
+        u_upper: upper input bounds ``(nu,)`` or a scalar (``None``: unbounded).
+        x_lower: lower state bounds at every knot ``(nx,)`` (``None``: unbounded).
+        x_upper: upper state bounds at every knot ``(nx,)`` (``None``: unbounded).
         terminal_constraint: impose :math:`x_{N-1} = x_g` exactly.
         angle_mask: ``(nq,)`` booleans, True for angular coordinates (kept for downstream
             error metrics; the cost uses plain differences).
