@@ -16,9 +16,10 @@ import io
 import os
 import sys
 
+from sphinx.pycode import ModuleAnalyzer
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.abspath(os.path.join(HERE, "..")))
-sys.path.insert(0, os.path.join(HERE, "_ext"))
 
 project = "hybridsmm"
 author = "hybridsmm developers"
@@ -32,7 +33,6 @@ extensions = [
     "sphinx.ext.viewcode",
     "sphinx_gallery.gen_gallery",
     "sphinxarg.ext",
-    "api_links",
 ]
 
 # autodoc: members in __all__ order, documented members only; type hints in the text
@@ -88,5 +88,49 @@ html_theme = "furo"
 html_title = "hybridsmm"
 html_static_path = ["_static"]
 html_css_files = ["hybridsmm.css"]
-exclude_patterns = ["_build", "_ext", "results/**/*.txt"]
+exclude_patterns = ["_build", "results/**/*.txt"]
 suppress_warnings = ["autosummary.import_cycle"]
+
+
+# autodoc hooks (Sphinx events) for three things plain autodoc renders wrongly here; every
+# other piece of the API pages is autodoc + napoleon as configured above.
+def _skip_bare_forward(app, what, name, obj, skip, options):
+    """Leave out a ``forward`` without a docstring of its own (it would show the generic
+    text of ``torch.nn.Module.forward``; each class documents its call)."""
+    if what == "class" and name == "forward" and obj.__doc__ is None:
+        return True
+    return None
+
+
+def _public_bases(app, name, obj, options, bases):
+    """Show a private base (``_Substepped``, ``_Tracking``) as its own bases."""
+    k = 0
+    while k < len(bases):
+        if getattr(bases[k], "__name__", "").startswith("_"):
+            bases[k : k + 1] = [b for b in bases[k].__bases__ if b not in bases]
+        else:
+            k += 1
+
+
+def _reexported_constant_doc(app, what, name, obj, options, lines):
+    """A constant documented under a re-exported name (``hybridsmm.testing.BATCH_SHAPES``)
+    gets the ``#:`` comment of the module below that defines it. autodoc reads a comment
+    only in the module the directive names (an import carries none) and otherwise shows
+    the docstring of the value's type (``tuple``, ``int``)."""
+    package, attr = name.rpartition(".")[::2]
+    if what != "data" or ("", attr) in ModuleAnalyzer.for_module(package).find_attr_docs():
+        return
+    for modname in sorted(m for m in sys.modules if m.startswith(package + ".")):
+        if getattr(sys.modules[modname], attr, None) is obj:
+            comment = ModuleAnalyzer.for_module(modname).find_attr_docs().get(("", attr))
+            if comment:
+                lines[:] = list(comment)
+                return
+
+
+def setup(app):
+    """Connect the autodoc hooks."""
+    app.connect("autodoc-skip-member", _skip_bare_forward)
+    app.connect("autodoc-process-bases", _public_bases)
+    # before napoleon (priority 500), which then renders the comment like any other
+    app.connect("autodoc-process-docstring", _reexported_constant_doc, priority=400)

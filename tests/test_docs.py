@@ -7,7 +7,8 @@
   ``auto*`` directive, or a member of an ``automodule`` that documents members.
 * Every API directive target imports; every example follows the gallery's contract
   (docstring, ``--quick``, ``--out``); the worked example of ``docs/extending.rst`` runs.
-* The docstring helpers of ``docs/_ext/api_links.py`` do what they say.
+* Docstring fields are written the way napoleon reads them: one ``Args:`` /
+  ``Attributes:`` entry per name, no phrase that it would take for a type.
 """
 
 from __future__ import annotations
@@ -285,51 +286,117 @@ def test_extending_worked_example_runs():
     assert "WrongSpring: gradient vs autograd of potential" in printed
 
 
-# ---------------------------------------------------------------------------- docs/_ext
-@pytest.fixture(scope="module")
-def api_links():
-    pytest.importorskip("sphinx")
-    sys.path.insert(0, str(DOCS / "_ext"))
-    try:
-        yield importlib.import_module("api_links")
-    finally:
-        sys.path.remove(str(DOCS / "_ext"))
+# ---------------------------------------------------------------------------- docstring fields
+#: Google sections whose entries napoleon reads as ``name (type): description``
+_FIELD_SECTIONS = re.compile(
+    r"^( *)(Args|Arguments|Attributes|Keyword Args|Keyword Arguments|Other Parameters):$"
+)
+_FIELD_NAME = re.compile(r"^\*{0,2}\w+( \([^()]*\))?$")
+#: inline markup, inside which a colon separates no field
+_MARKUP = re.compile(r"``.*?``|:[\w:.-]+:`[^`]*`|`[^`]*`")
 
 
-def test_split_fields_one_entry_per_argument(api_links):
-    lines = [
-        "Args:",
-        "    q, v: ``(..., nq)``.",
-        "    kp [1/s²], kd [1/s]: gains,",
-        "        scalars or ``(nq,)``.",
-        "    x (int): typed, left alone.",
-        "",
-        "Returns:",
-        "    a, b: not an argument list.",
-    ]
-    api_links._split_fields(None, "function", "f", None, None, lines)
-    assert lines == [
-        "Args:",
-        "    q: ``(..., nq)``.",
-        "    v: ``(..., nq)``.",
-        "    kp: [1/s²] gains,",
-        "        scalars or ``(nq,)``.",
-        "    kd: [1/s] gains,",
-        "        scalars or ``(nq,)``.",
-        "    x (int): typed, left alone.",
-        "",
-        "Returns:",
-        "    a, b: not an argument list.",
-    ]
+def _field_problems(doc: str, names: set[str]) -> list[str]:
+    """Entries of a field section that napoleon misreads: several names (``q, v:``), a
+    unit before the colon (``dt [s]:``), or a second entry in the text (``a: ...; b: ...``
+    where ``b`` is one of ``names``, the parameters or fields)."""
+    problems = []
+    lines = doc.splitlines()
+    for k, line in enumerate(lines):
+        m = _FIELD_SECTIONS.match(line)
+        if not m:
+            continue
+        indent = len(m.group(1)) + 4
+        for entry in lines[k + 1 :]:
+            depth = len(entry) - len(entry.lstrip())
+            if entry.strip() and depth < indent:
+                break
+            head, _, rest = _MARKUP.sub("x", entry.strip()).partition(":")
+            inline = set(re.findall(r"[;.] +(\w+): ", (rest if depth == indent else entry)))
+            if (depth == indent and not _FIELD_NAME.match(head)) or inline & names:
+                problems.append(entry.strip())
+    return problems
 
 
-def test_restore_phrases_keeps_types(api_links):
-    prose = ["the grid coordinates.", "", ":type: Stable, readable identifier"]
-    api_links._restore_phrases(None, "property", "id", None, None, prose)
-    assert prose == ["Stable, readable identifier: the grid coordinates."]
-    typed = ["the count.", "", ":type: int | None"]
-    api_links._restore_phrases(None, "property", "n", None, None, typed)
-    assert typed == ["the count.", "", ":type: int | None"]
+def _reads_as_type(first_line: str) -> bool:
+    """Whether napoleon reads the first line of a property's or a constant's text as
+    ``type: description`` (a colon outside inline markup, with text after it)."""
+    _, colon, rest = _MARKUP.sub("x", first_line).partition(":")
+    return bool(colon and rest.strip())
+
+
+def _names(node: ast.AST) -> set[str]:
+    """Parameters of a function, or of a class's ``__init__`` plus its annotated fields."""
+    if isinstance(node, ast.FunctionDef):
+        a = node.args
+        return {x.arg for x in [*a.posonlyargs, *a.args, *a.kwonlyargs, a.vararg, a.kwarg] if x}
+    if isinstance(node, ast.ClassDef):
+        out = {t.target.id for t in node.body if isinstance(t, ast.AnnAssign)}
+        out |= {t.id for t in ast.walk(node) if isinstance(t, ast.Name)}  # attributes set
+        for f in node.body:
+            if isinstance(f, ast.FunctionDef) and f.name == "__init__":
+                out |= _names(f)
+        return out
+    return set()
+
+
+def _docstring_field_problems(path: Path) -> list[str]:
+    """Misread entries of every docstring in ``path``, properties' first lines, and the
+    first lines of the ``#:`` comments of the constants a public module exports."""
+    source = path.read_text(encoding="utf-8")
+    tree = ast.parse(source)
+    out = []
+    for node in ast.walk(tree):
+        doc = ast.get_docstring(node) if isinstance(node, (ast.ClassDef, ast.FunctionDef)) else None
+        if not doc:
+            continue
+        out += [f"{node.name}: {p}" for p in _field_problems(doc, _names(node))]
+        if "property" in map(ast.unparse, node.decorator_list):
+            if _reads_as_type(doc.splitlines()[0]):
+                out.append(f"property {node.name}: {doc.splitlines()[0]}")
+    public = not any(part.startswith("_") and part != "__init__.py" for part in path.parts)
+    exported = {
+        e.value
+        for n in tree.body
+        if isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "__all__" for t in n.targets)
+        for e in getattr(n.value, "elts", [])
+        if isinstance(e, ast.Constant)
+    }
+    lines = source.splitlines()
+    for n in tree.body:
+        targets = n.targets if isinstance(n, ast.Assign) else [getattr(n, "target", None)]
+        name = getattr(targets[0], "id", None) if targets else None
+        if not public or name not in exported:
+            continue
+        k = n.lineno - 2
+        while k > 0 and lines[k - 1].startswith("#:"):
+            k -= 1  # the first line of the comment block above the assignment
+        if k >= 0 and lines[k].startswith("#:") and _reads_as_type(lines[k][2:].strip()):
+            out.append(f"constant {name}: {lines[k]}")
+    return out
+
+
+def test_field_checker_flags_what_napoleon_misreads():
+    doc = "Args:\n    q, v: x.\n    dt [s]: y.\n    a: x; b: y.\n    n (int): ``a: b``; c: z.\n"
+    assert _field_problems(doc, {"a", "b"}) == ["q, v: x.", "dt [s]: y.", "a: x; b: y."]
+    assert _reads_as_type("Per-sample flag: the text") and not _reads_as_type("``a: b`` c")
+
+
+def test_docstrings_have_one_field_per_entry():
+    """napoleon renders ``q, v: ...`` or ``dt [s]: ...`` as one parameter with a nonsense
+    type, ``a: ...; b: ...`` as one parameter, and a property or ``#:`` text that opens
+    with ``Some phrase: ...`` as a type: write one entry per parameter, units in the
+    description (``dt: step [s].``)."""
+    pending = {"hybridsmm/trajopt/nlp.py"}  # under change elsewhere; its fix is on the way
+    problems, fixed = [], set()
+    for path in sorted(ROOT.glob("hybridsmm/**/*.py")):
+        rel = path.relative_to(ROOT).as_posix()
+        found = [f"{rel}: {p}" for p in _docstring_field_problems(path)]
+        if rel in pending and not found:
+            fixed.add(rel)
+        problems += found if rel not in pending else []
+    assert not problems, "docstring entries napoleon misreads:\n  " + "\n  ".join(problems)
+    assert not fixed, f"{sorted(fixed)} now pass: remove them from 'pending'"
 
 
 # ---------------------------------------------------------------------------- file mentions
