@@ -387,16 +387,11 @@ def test_docstrings_have_one_field_per_entry():
     type, ``a: ...; b: ...`` as one parameter, and a property or ``#:`` text that opens
     with ``Some phrase: ...`` as a type: write one entry per parameter, units in the
     description (``dt: step [s].``)."""
-    pending = {"hybridsmm/trajopt/nlp.py"}  # under change elsewhere; its fix is on the way
-    problems, fixed = [], set()
+    problems = []
     for path in sorted(ROOT.glob("hybridsmm/**/*.py")):
         rel = path.relative_to(ROOT).as_posix()
-        found = [f"{rel}: {p}" for p in _docstring_field_problems(path)]
-        if rel in pending and not found:
-            fixed.add(rel)
-        problems += found if rel not in pending else []
+        problems += [f"{rel}: {p}" for p in _docstring_field_problems(path)]
     assert not problems, "docstring entries napoleon misreads:\n  " + "\n  ".join(problems)
-    assert not fixed, f"{sorted(fixed)} now pass: remove them from 'pending'"
 
 
 # ---------------------------------------------------------------------------- file mentions

@@ -56,13 +56,15 @@ class StructuredNLP(ABC):
 
     Attributes:
         num_variables: ``n``.
-        lower, upper: ``(n,)`` variable bounds, ``±inf`` where unbounded.
+        lower: ``(n,)`` lower variable bounds, ``-inf`` where unbounded.
+        upper: ``(n,)`` upper variable bounds, ``+inf`` where unbounded.
         element_cols: ``(B, nb)`` int, variables of each element.
         element_size: ``mr``, constraints per element; element ``b`` owns rows
             ``b*mr .. b*mr+mr-1`` of the constraint vector ``[c_1; ..; c_B; A z - a]``.
         curvature_index: ``(nh,)`` positions within ``element_cols`` of the variables in
             which the element is nonlinear (its Hessian lives there). Default: all.
-        linear_matrix: ``(m_lin, n)`` sparse ``A``; linear_rhs: ``(m_lin,)`` ``a``.
+        linear_matrix: ``(m_lin, n)`` sparse ``A``.
+        linear_rhs: ``(m_lin,)`` ``a``.
         elastic_rows: rows the restoration QP relaxes with slacks (default all; an NLP
             whose other rows are always linearly feasible may list fewer).
     """
@@ -81,7 +83,7 @@ class StructuredNLP(ABC):
 
     @property
     def elastic_rows(self) -> np.ndarray:
-        """Rows of the constraint vector that the restoration QP may relax (default: all)."""
+        """Rows of the constraint vector that the restoration QP may relax (all by default)."""
         return np.arange(self.num_constraints)
 
     @property
@@ -198,8 +200,9 @@ class SQPOptions:
         hessian: a :class:`HessianApproximation` or its string value.
         bounds: a :class:`BoundTreatment` or its string value (default: interior point).
         armijo: η, the sufficient-decrease constant of the filter's f-type steps (W&B eq.
-            (20)) and of the restoration line search; backtrack: step shrink factor;
-            min_step: smallest step length tried (the filter's own α_min may be larger).
+            (20)) and of the restoration line search.
+        backtrack: step shrink factor.
+        min_step: smallest step length tried (the filter's own α_min may be larger).
         second_order_correction: try one SOC step when the full step raises the violation.
         hessian_regularization: added to the QP Hessian diagonal.
         qp_tolerance: ProxQP ``eps_abs``.
@@ -330,11 +333,14 @@ class SQPTimings:
 
     Attributes:
         derivatives: constraint values, Jacobians, gradient (incl. re-evaluations after
-            restoration steps); hessian: curvature blocks, QP matrix assembly, the inertia
-            test and convexification; qp: ProxQP solves (plain, second-order correction and
-            restoration QPs); line_search: trial-point evaluations of the filter line search;
-            restoration: trial points and bookkeeping of the restoration phase; other:
-            the rest (KKT test, records, result); total: the whole solve.
+            restoration steps).
+        hessian: curvature blocks, QP matrix assembly, the inertia test and
+            convexification.
+        qp: ProxQP solves (plain, second-order correction and restoration QPs).
+        line_search: trial-point evaluations of the filter line search.
+        restoration: trial points and bookkeeping of the restoration phase.
+        other: the rest (KKT test, records, result).
+        total: the whole solve.
     """
 
     derivatives: float = 0.0

@@ -8,8 +8,9 @@ restoration); the default interior-point treatment of the bounds is
 1. derivatives: :math:`c(z)`, element Jacobians, :math:`\nabla f`; KKT residuals
    :math:`\|\nabla f + J^\top y + w\|_\infty` (stationarity), complementarity and
    :math:`\|c\|_\infty`; stop when both are below tolerance (status ``CONVERGED``);
-2. Hessian: exact cost Hessian + constraint curvature (:class:`HessianApproximation`); an
-   exact one gets the inertia correction of IPOPT (Wächter & Biegler 2006, §3.1): the
+2. Hessian: exact cost Hessian + constraint curvature
+   (:class:`~hybridsmm.trajopt.HessianApproximation`); an exact one gets the inertia
+   correction of IPOPT (Wächter & Biegler 2006, §3.1): the
    element blocks are shifted by :math:`\delta I` until the Hessian is positive definite on
    the null space of the constraints and active bounds (a scale-invariant Finsler test,
    ``SubproblemQP.reduced_hessian_is_pd``); past ``SHIFT_MAX`` the blocks are projected
