@@ -670,14 +670,37 @@ def test_interior_point_kkt_conditions_hold_at_the_returned_point():
     assert res.objective == pytest.approx(0.20427, rel=1e-3)  # IPOPT's
 
 
-def test_ill_conditioned_newton_systems_fall_back_to_a_direct_kkt_solve():
+def test_ill_conditioned_newton_systems_are_solved_directly():
     """Cart-pole, Hermite–Simpson, |u| <= 50: with inputs at the bound the barrier term spans
-    ~15 orders of magnitude, ProxQP's iterations stalled on the equality QPs and the run ended
-    INFEASIBLE (the former active-set SQP: QP_FAILURE); the direct KKT solve takes over and the
-    run reaches IPOPT's optimum f = 31543.5."""
+    ~15 orders of magnitude; solved by ProxQP's iterations the equality QPs stalled and the run
+    ended INFEASIBLE (the former active-set SQP: QP_FAILURE). The direct KKT solve reaches
+    IPOPT's optimum f = 31543.5."""
     nlp = _true_swingup("cartpole", "hermite_simpson", u_limit=50.0)
     res = solve_nlp(nlp, nlp.initial_guess(), SQPOptions(max_iterations=200))
     assert res.status is SQPStatus.CONVERGED, res.message
     assert res.objective == pytest.approx(31543.5, rel=1e-5)
     _, u = nlp.unpack(res.z)
     assert np.max(np.abs(u)) == pytest.approx(50.0, rel=1e-4)  # the bound is active
+
+
+def test_direct_kkt_solve_matches_a_dense_solve_of_the_equality_qp():
+    """``solve_equality``'s step and multipliers satisfy the KKT system of the equality QP
+    (checked against a dense solve of the original, unlifted variables)."""
+    from hybridsmm.trajopt._qp import SubproblemQP
+
+    nlp = _true_swingup("cartpole", "hermite_simpson")
+    z = nlp.initial_guess()
+    qp = SubproblemQP(nlp, z, SQPOptions())
+    qp.extra_diagonal = np.linspace(0.1, 2.0, nlp.num_variables)
+    ce, Je = nlp.element_jacobians(z)
+    J = qp.assemble(z, Je, None).toarray()
+    c = np.r_[ce.ravel(), nlp.linear_matrix @ z - nlp.linear_rhs]
+    g = nlp.gradient(z)
+    step = qp.solve_equality(g, c)
+    assert step.ok
+    H = nlp.cost_hessian(z).toarray() + np.diag(qp.extra_diagonal + 1e-9)
+    n, m = H.shape[0], J.shape[0]
+    K = np.block([[H, J.T], [J, np.zeros((m, m))]])
+    ref = np.linalg.solve(K, np.r_[-g, -c])
+    np.testing.assert_allclose(step.d, ref[:n], rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(step.y, ref[n:], rtol=1e-7, atol=1e-9)

@@ -211,7 +211,7 @@ class SubproblemQP:
         #: :math:`\Sigma`); zeros for the active-set SQP
         self.extra_diagonal = np.zeros(n)
         self._C_none = sp.csc_matrix((0, self.nl))
-        self._direct = None  # the LU of the last equality QP's KKT matrix, if ProxQP failed
+        self._direct = None  # the LU of the last equality QP's KKT matrix (SOC re-solves)
 
     def assemble(
         self, z: np.ndarray, element_jac: np.ndarray, blocks: np.ndarray | None
@@ -316,26 +316,32 @@ class SubproblemQP:
     ) -> QPStep:
         r"""Solve the QP without the bounds, :math:`\min_d \tfrac12 d^\top H d + g^\top d`
         s.t. :math:`J d = -c` (an interior-point method's Newton step, the bounds being in
-        its barrier term and :attr:`extra_diagonal`); ``QPStep.w`` is zero."""
+        its barrier term and :attr:`extra_diagonal`); ``QPStep.w`` is zero.
+
+        With no inequalities the QP is its KKT linear system, solved by one sparse LU
+        (what IPOPT does with its linear solver); ProxQP's regularised iterations take over
+        when the matrix is singular or the LU's residual is too large. Measured on the
+        160-problem suite (``benchmarks/bench_trajopt_suite.py``): ProxQP first cost 74 % of
+        the solve time (up to ``qp_max_iterations`` iterations when the barrier term makes
+        the matrix ill-conditioned); LU first cut our total time on the converged problems
+        from 326 s to 81 s."""
         self._set_budget(max_iterations)
         g = np.r_[g, np.zeros(self._src.size)]
         H, A = self._H[False].matrix(self._hv), self._A[False].matrix(self._av)
         e = np.zeros(0)
         self._last = dict(H=H, g=g, A=A, C=self._C_none, l=e, u=e, elastic=False, key="eq")
-        self._direct = None
         b = self._lifted_rhs(-c)
-        step = self._run(b, update_all=True)
-        if not step.ok:  # ProxQP's iterations stall on an ill-conditioned KKT matrix
-            self._direct = self._factorise_kkt(H, A)
-            if self._direct is not None:
-                step = self._solve_direct(b)
-        return step
+        self._direct = self._factorise_kkt(H, A)
+        if self._direct is not None:
+            step = self._solve_direct(b)
+            if step.ok:
+                return step
+        self._direct = None  # singular or inaccurate: ProxQP's regularised iterations
+        return self._run(b, update_all=True)
 
     def _factorise_kkt(self, H: sp.csc_matrix, A: sp.csc_matrix):
-        r"""Sparse LU of the KKT matrix :math:`[[H, A^\top], [A, 0]]` of the equality QP
-        (``None`` if singular): the fallback when ProxQP does not converge, which happens
-        when the barrier term makes :math:`H` span ~15 orders of magnitude. The KKT system of
-        an equality-constrained QP is a linear system; IPOPT solves it the same way."""
+        r"""Sparse LU (SuperLU, COLAMD ordering) of the KKT matrix
+        :math:`[[H, A^\top], [A, 0]]` of the equality QP, ``None`` if exactly singular."""
         Hf = H + sp.triu(H, 1).T
         K = sp.bmat([[Hf, A.T], [A, None]], format="csc")
         try:

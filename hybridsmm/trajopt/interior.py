@@ -17,8 +17,9 @@ iteration is one primal-dual Newton step: the equality-constrained QP
     \min_d\ \tfrac12 d^\top (W + \Sigma + \delta I) d + \nabla\varphi_\mu^\top d
     \quad\text{s.t.}\quad J d = -c,
 
-with :math:`\Sigma = \mathrm{diag}(v_L / (z - \ell) + v_U / (u - z))` (W&B eq. (13)), solved
-by ProxQP with no inequality rows. With the dynamics' Jacobian of full row rank this QP is
+with :math:`\Sigma = \mathrm{diag}(v_L / (z - \ell) + v_U / (u - z))` (W&B eq. (13)): its KKT
+system is solved by one sparse LU, with ProxQP (no inequality rows) as the fallback
+(``SubproblemQP.solve_equality``). With the dynamics' Jacobian of full row rank this QP is
 feasible at *every* iterate, which an active-set linearisation with bounds is not (the
 double cart-pole's straight-line guess has an infeasible linearised swing-up under
 :math:`|u| \le 200`): bounds can no more make a subproblem infeasible, they only shorten
