@@ -1,14 +1,15 @@
 """Swing-up planning on *learned* models: how many SQP runs converge, per bound treatment.
 
 Table 1 plans every swing-up on a learned model (SMM-C, BBNN, ...), whose dynamics CasADi
-cannot express, so IPOPT is no reference here; the comparison is between our two bound
-treatments (``SQPOptions(bounds="active_set")``, the former default, and
-``"interior_point"``) on identical NLPs: the paper's swing-up (N = 51, T = 2.5 s,
+cannot express, so IPOPT is no reference here; the comparison is between our bound
+treatments (``SQPOptions(bounds=...)``: ``"active_set"``, the former default,
+``"interior_point"`` and ``"auto"``, the interior point with the active set as fallback) on
+identical NLPs: the paper's swing-up (N = 51, T = 2.5 s,
 |u| <= 200) from the straight-line guess, on every trained model found in ``--models``
 (files ``{system}_{kind}[_periodic]_{N}_{seed}.pt`` as the sweep runner writes them; the
 Table 1 systems only). Per model it prints status, objective, iterations and time of
 each treatment, and a final line per (system, kind):
-``converged active_set A/M, interior_point B/M``.
+``converged active_set A/M, interior_point B/M, auto C/M``.
 
 Run: ``python benchmarks/bench_trajopt_learned.py --models docs/results/fig2/models
 [--sizes 1024] [--method rk4_shooting] [--json out.json]``
@@ -29,7 +30,7 @@ from hybridsmm import protocol, systems
 from hybridsmm.experiments.artifacts import load_trained_model
 from hybridsmm.trajopt import SQPOptions, TrajectoryProblem, solve_trajectory
 
-TREATMENTS = ("active_set", "interior_point")
+TREATMENTS = ("active_set", "interior_point", "auto")
 #: the Table 1 protocol's SQP budget (``hybridsmm.experiments.swingup.run_swingup``)
 MAX_ITERATIONS = 100
 _NAME = re.compile(

@@ -704,3 +704,28 @@ def test_direct_kkt_solve_matches_a_dense_solve_of_the_equality_qp():
     ref = np.linalg.solve(K, np.r_[-g, -c])
     np.testing.assert_allclose(step.d, ref[:n], rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(step.y, ref[n:], rtol=1e-7, atol=1e-9)
+
+
+def test_auto_falls_back_to_the_active_set_when_the_interior_point_fails(monkeypatch):
+    """``bounds="auto"`` (the default): a failed interior-point run is followed by the active
+    set from the same start; the result is the active set's converged point with both runs'
+    iterations, history and time (the phases still add up to the total)."""
+    from hybridsmm.trajopt import interior
+
+    nlp = _CircleNLP()
+    ip = solve_nlp(nlp, np.array([0.0, -1.0]), SQPOptions(bounds="interior_point"))
+    real_run = interior.InteriorPointSQP.run
+
+    def failing_run(self):
+        res = real_run(self)
+        res.status, res.message = SQPStatus.MAX_ITERATIONS, "forced failure"
+        return res
+
+    monkeypatch.setattr(interior.InteriorPointSQP, "run", failing_run)
+    auto = solve_nlp(nlp, np.array([0.0, -1.0]))
+    active = solve_nlp(nlp, np.array([0.0, -1.0]), SQPOptions(bounds="active_set"))
+    assert auto.status is SQPStatus.CONVERGED
+    np.testing.assert_allclose(auto.z, active.z)
+    assert auto.iterations == ip.iterations + active.iterations == len(auto.history)
+    assert "forced failure" in auto.message and "active set: converged" in auto.message
+    assert auto.timings.parts_sum() == pytest.approx(auto.timings.total)

@@ -183,10 +183,17 @@ class BoundTreatment(enum.Enum):
       QP, feasible whenever the constraint Jacobian has full row rank.
     * ``ACTIVE_SET``: the bounds are inequality rows of each QP (:mod:`hybridsmm.trajopt.sqp`);
       a linearisation that cannot meet the bounds sends the solver to restoration.
+    * ``AUTO`` (the default): the interior point; if it does not converge, the active set from
+      the same start (each with ``max_iterations``; the result is the active set's if it
+      converged, else the interior point's, with both runs' iterations, history and time).
+      The two fail on different problems: on the 160-problem suite the interior point
+      converges on 116 (the active set on 90), on 90 learned Table 1 models the active set
+      converges on three where the interior point does not and the interior point on one.
     """
 
     INTERIOR_POINT = "interior_point"
     ACTIVE_SET = "active_set"
+    AUTO = "auto"
 
 
 @dataclass
@@ -198,7 +205,8 @@ class SQPOptions:
         tolerance: on the KKT residual (max of stationarity and complementarity, ∞-norm).
         feasibility_tolerance: on the constraint violation (∞-norm).
         hessian: a :class:`HessianApproximation` or its string value.
-        bounds: a :class:`BoundTreatment` or its string value (default: interior point).
+        bounds: a :class:`BoundTreatment` or its string value (default: ``"auto"``, the
+            interior point with the active set as fallback).
         armijo: η, the sufficient-decrease constant of the filter's f-type steps (W&B eq.
             (20)) and of the restoration line search.
         backtrack: step shrink factor.
@@ -231,7 +239,7 @@ class SQPOptions:
     tolerance: float = 1e-6
     feasibility_tolerance: float = 1e-8
     hessian: HessianApproximation | str = HessianApproximation.EXACT
-    bounds: BoundTreatment | str = BoundTreatment.INTERIOR_POINT
+    bounds: BoundTreatment | str = BoundTreatment.AUTO
     armijo: float = 1e-4
     backtrack: float = 0.5
     min_step: float = 1e-8

@@ -42,6 +42,7 @@ restoration iterations together); ``INFEASIBLE`` (above); ``LINE_SEARCH_FAILURE`
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from contextlib import contextmanager
@@ -198,22 +199,24 @@ def solve_nlp(
     if z.shape != (nlp.num_variables,):
         raise ShapeError(f"initial guess must have shape ({nlp.num_variables},), got {z.shape}")
     check_finite(z, "initial guess")
-    if opts.bounds is BoundTreatment.INTERIOR_POINT:
-        from .interior import InteriorPointSQP  # a subclass of SQPBase (defined below)
-
-        solver = InteriorPointSQP(nlp, np.clip(z, nlp.lower, nlp.upper), opts)
-    else:
-        solver = SQPBase(nlp, np.clip(z, nlp.lower, nlp.upper), opts)
     if multipliers is not None:
         y0, w0 = (np.asarray(a, dtype=np.float64) for a in multipliers)
-        if y0.shape != solver.y.shape or w0.shape != solver.w.shape:
+        shapes = ((nlp.num_constraints,), (nlp.num_variables,))
+        if (y0.shape, w0.shape) != shapes:
             raise ShapeError(
-                f"multipliers must have shapes {solver.y.shape} and {solver.w.shape}, "
+                f"multipliers must have shapes {shapes[0]} and {shapes[1]}, "
                 f"got {y0.shape} and {w0.shape}"
             )
         check_finite(np.r_[y0, w0], "initial multipliers")
-        solver.warm_start(y0.copy(), w0.copy())
-    result = solver.run()
+        multipliers = (y0, w0)
+    z = np.clip(z, nlp.lower, nlp.upper)
+    if opts.bounds is BoundTreatment.AUTO:
+        result = _run(nlp, z, opts, multipliers, BoundTreatment.INTERIOR_POINT)
+        if not result.success:
+            second = _run(nlp, z, opts, multipliers, BoundTreatment.ACTIVE_SET)
+            result = _combined(result, second)
+    else:
+        result = _run(nlp, z, opts, multipliers, opts.bounds)
     logger.info(
         "sqp %s after %d iterations: f=%.8e kkt=%.2e max defect=%.2e (%.3f s)",
         result.status.value,
@@ -233,6 +236,41 @@ def solve_nlp(
         err.result = result
         raise err
     return result
+
+
+def _run(nlp, z, opts, multipliers, bounds: BoundTreatment) -> SQPResult:
+    if bounds is BoundTreatment.INTERIOR_POINT:
+        from .interior import InteriorPointSQP  # a subclass of SQPBase (defined below)
+
+        solver = InteriorPointSQP(nlp, z.copy(), opts)
+    else:
+        solver = SQPBase(nlp, z.copy(), opts)
+    if multipliers is not None:
+        solver.warm_start(multipliers[0].copy(), multipliers[1].copy())
+    return solver.run()
+
+
+def _combined(first: SQPResult, second: SQPResult) -> SQPResult:
+    """The ``AUTO`` outcome after the interior point failed: the active set's result if it
+    converged (else the interior point's), with both runs' iterations, history and time."""
+    chosen = second if second.success else first
+    timings = SQPTimings(
+        **{
+            f.name: getattr(first.timings, f.name) + getattr(second.timings, f.name)
+            for f in dataclasses.fields(SQPTimings)
+        }
+    )
+    message = (
+        f"interior point: {first.status.value} ({first.message}); "
+        f"active set: {second.status.value} ({second.message})"
+    )
+    return dataclasses.replace(
+        chosen,
+        iterations=first.iterations + second.iterations,
+        history=first.history + second.history,
+        timings=timings,
+        message=message,
+    )
 
 
 class SQPBase:
