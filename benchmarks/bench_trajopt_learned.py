@@ -6,12 +6,13 @@ treatments (``SQPOptions(bounds=...)``: ``"active_set"``, the former default,
 ``"interior_point"`` and ``"auto"``, the interior point with the active set as fallback) on
 identical NLPs: the paper's swing-up (N = 51, T = 2.5 s,
 |u| <= 200) from the straight-line guess, on every trained model found in ``--models``
-(files ``{system}_{kind}[_periodic]_{N}_{seed}.pt`` as the sweep runner writes them; the
+(files ``{system}_{kind}[_periodic]_{N}_{seed}.pt`` as the sweep runner writes them into
+the ``models`` folder of its results, which is not committed; the
 Table 1 systems only). Per model it prints status, objective, iterations and time of
 each treatment, and a final line per (system, kind):
 ``converged active_set A/M, interior_point B/M, auto C/M``.
 
-Run: ``python benchmarks/bench_trajopt_learned.py --models docs/results/fig2/models
+Run: ``python benchmarks/bench_trajopt_learned.py --models RESULTS/models
 [--sizes 1024] [--method rk4_shooting] [--json out.json]``
 """
 
