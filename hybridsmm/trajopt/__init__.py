@@ -8,6 +8,7 @@ Typical use::
         x, u = result.x, result.u
 """
 
+from .driver import solve_nlp
 from .nlp import (
     BoundTreatment,
     HessianApproximation,
@@ -20,7 +21,6 @@ from .nlp import (
 )
 from .problem import SWINGUP_TASKS, TrajectoryProblem
 from .solve import TrajectorySolution, TranscriptionMethod, make_transcription, solve_trajectory
-from .sqp import solve_nlp
 from .transcription import HermiteSimpson, RK4Shooting, TrajectoryTranscription
 
 __all__ = [

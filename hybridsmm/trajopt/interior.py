@@ -49,7 +49,7 @@ import numpy as np
 from ._curvature import psd_projection
 from ._qp import QPStep
 from .nlp import HessianApproximation, SQPResult, SQPStatus
-from .sqp import THETA_MAX_FACTOR, THETA_MIN_FACTOR, SQPBase
+from .sqp import SQPBase
 
 __all__: list[str] = []
 
@@ -196,6 +196,11 @@ class InteriorPointSQP(SQPBase):
             theta0 = float(np.abs(c).sum())
             self._reset_filter(theta0)
             while True:
+                sL, sU = self._slacks(self.z)
+                # the barrier Hessian Σ = v/s (eq. (13)) does not depend on μ: set before assembly
+                qp.extra_diagonal = np.where(self.has_lo, self.vL / sL, 0.0) + np.where(
+                    self.has_hi, self.vU / sU, 0.0
+                )
                 with clock.phase("hessian"):
                     blocks = self._curvature(Je)
                     J = qp.assemble(self.z, Je, blocks)
@@ -212,18 +217,12 @@ class InteriorPointSQP(SQPBase):
                     BARRIER_TOL_FACTOR * self.mu
                 ):
                     self._decrease_mu(mu_min, theta0)
-                sL, sU = self._slacks(self.z)
-                sigma = np.where(self.has_lo, self.vL / sL, 0.0) + np.where(
-                    self.has_hi, self.vU / sU, 0.0
-                )
                 gphi = (
                     self.f_scale * g
                     - np.where(self.has_lo, self.mu / sL, 0.0)
                     + np.where(self.has_hi, self.mu / sU, 0.0)
                 )
-                qp.extra_diagonal = sigma
                 with clock.phase("hessian"):
-                    J = qp.assemble(self.z, Je, blocks)
                     how, shift = self._convexify(Je, blocks)
                 step, how = self._newton_step(gphi, c, Je, blocks, how)
                 phi = self._phi(self.z, f)
@@ -295,11 +294,6 @@ class InteriorPointSQP(SQPBase):
 
     def _mark_active(self, z: np.ndarray) -> None:  # no active set: the barrier holds bounds
         self.active = np.zeros(0, dtype=np.int64)
-
-    def _reset_filter(self, theta0: float) -> None:
-        self.filter = []
-        self.theta_max = THETA_MAX_FACTOR * max(1.0, theta0)
-        self.theta_min = THETA_MIN_FACTOR * max(1.0, theta0)
 
     def _reset_bound_multipliers(self) -> None:
         """After restoration: multipliers consistent with the barrier, v = μ / s (the

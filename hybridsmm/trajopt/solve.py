@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import SolverError
+from .driver import solve_nlp
 from .nlp import IterationRecord, SQPOptions, SQPResult, SQPStatus, SQPTimings, parse_enum
 from .problem import TrajectoryProblem
-from .sqp import solve_nlp
 from .transcription import HermiteSimpson, RK4Shooting, TrajectoryTranscription
 
 __all__ = ["TranscriptionMethod", "TrajectorySolution", "make_transcription", "solve_trajectory"]

@@ -42,19 +42,15 @@ restoration iterations together); ``INFEASIBLE`` (above); ``LINE_SEARCH_FAILURE`
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from contextlib import contextmanager
 
 import numpy as np
 
-from ..exceptions import ShapeError, SolverError
 from ._curvature import ElementBFGS, psd_projection
-from ._derivatives import check_finite
 from ._qp import QPStep, SubproblemQP
 from .nlp import (
-    BoundTreatment,
     HessianApproximation,
     IterationRecord,
     SQPOptions,
@@ -64,7 +60,7 @@ from .nlp import (
     StructuredNLP,
 )
 
-__all__ = ["solve_nlp"]
+__all__: list[str] = []
 
 logger = logging.getLogger(__name__)
 
@@ -172,107 +168,6 @@ def _kkt(nlp, z, g, J, y, w) -> tuple[float, float]:
     return stat, float(np.max(comp, initial=0.0))
 
 
-def solve_nlp(
-    nlp: StructuredNLP,
-    z0: np.ndarray,
-    options: SQPOptions | None = None,
-    multipliers: tuple[np.ndarray, np.ndarray] | None = None,
-) -> SQPResult:
-    """Solve a :class:`StructuredNLP` from ``z0`` by SQP (module docstring).
-
-    Args:
-        nlp: the problem.
-        z0: ``(n,)`` initial guess (clipped into the bounds).
-        options: :class:`SQPOptions` (defaults if ``None``).
-        multipliers: optional warm start ``(y (m,), w (n,))`` for the equality and bound
-            multipliers (e.g. from a previous :class:`SQPResult` of the same NLP).
-
-    Returns:
-        :class:`SQPResult`; check ``result.success``.
-
-    Raises:
-        SolverError: if ``options.raise_on_failure`` and the solve did not converge.
-        ShapeError, NonFiniteError: for a malformed ``z0``.
-    """
-    opts = options or SQPOptions()
-    z = np.asarray(z0, dtype=np.float64).copy()
-    if z.shape != (nlp.num_variables,):
-        raise ShapeError(f"initial guess must have shape ({nlp.num_variables},), got {z.shape}")
-    check_finite(z, "initial guess")
-    if multipliers is not None:
-        y0, w0 = (np.asarray(a, dtype=np.float64) for a in multipliers)
-        shapes = ((nlp.num_constraints,), (nlp.num_variables,))
-        if (y0.shape, w0.shape) != shapes:
-            raise ShapeError(
-                f"multipliers must have shapes {shapes[0]} and {shapes[1]}, "
-                f"got {y0.shape} and {w0.shape}"
-            )
-        check_finite(np.r_[y0, w0], "initial multipliers")
-        multipliers = (y0, w0)
-    z = np.clip(z, nlp.lower, nlp.upper)
-    if opts.bounds is BoundTreatment.AUTO:
-        result = _run(nlp, z, opts, multipliers, BoundTreatment.INTERIOR_POINT)
-        if not result.success:
-            second = _run(nlp, z, opts, multipliers, BoundTreatment.ACTIVE_SET)
-            result = _combined(result, second)
-    else:
-        result = _run(nlp, z, opts, multipliers, opts.bounds)
-    logger.info(
-        "sqp %s after %d iterations: f=%.8e kkt=%.2e max defect=%.2e (%.3f s)",
-        result.status.value,
-        result.iterations,
-        result.objective,
-        result.kkt_residual,
-        result.max_defect(),
-        result.timings.total,
-    )
-    if opts.raise_on_failure and not result.success:
-        err = SolverError(
-            f"SQP failed with status {result.status.value} after {result.iterations} "
-            f"iterations ({result.message}; kkt={result.kkt_residual:.2e}, max defect="
-            f"{result.max_defect():.2e}). Try a better initial guess, more iterations "
-            "(SQPOptions(max_iterations=...)) or looser bounds."
-        )
-        err.result = result
-        raise err
-    return result
-
-
-def _run(nlp, z, opts, multipliers, bounds: BoundTreatment) -> SQPResult:
-    if bounds is BoundTreatment.INTERIOR_POINT:
-        from .interior import InteriorPointSQP  # a subclass of SQPBase (defined below)
-
-        solver = InteriorPointSQP(nlp, z.copy(), opts)
-    else:
-        solver = SQPBase(nlp, z.copy(), opts)
-    if multipliers is not None:
-        solver.warm_start(multipliers[0].copy(), multipliers[1].copy())
-    return solver.run()
-
-
-def _combined(first: SQPResult, second: SQPResult) -> SQPResult:
-    """The ``AUTO`` outcome after the interior point failed: the active set's result if it
-    converged (else the interior point's), with both runs' iterations, history and time."""
-    chosen = second if second.success else first
-    timings = SQPTimings(
-        **{
-            f.name: getattr(first.timings, f.name) + getattr(second.timings, f.name)
-            for f in dataclasses.fields(SQPTimings)
-        }
-    )
-    message = (
-        f"interior point: {first.status.value} ({first.message}); "
-        f"active set: {second.status.value} ({second.message})"
-    )
-    return dataclasses.replace(
-        chosen,
-        iterations=first.iterations + second.iterations,
-        history=first.history + second.history,
-        timings=timings,
-        message=message,
-    )
-
-
 class SQPBase:
     """State of one SQP run: iterate, multipliers, filter, QP workspace, BFGS blocks; its
     :meth:`run` is the active-set SQP (module docstring), :class:`~hybridsmm.trajopt.interior.
@@ -298,6 +193,12 @@ class SQPBase:
         self.filter: list[tuple[float, float]] = []
         self.theta_max = self.theta_min = np.inf
 
+    def _reset_filter(self, theta0: float) -> None:
+        """An empty filter and the bounds θ_max, θ_min from the initial violation θ_0."""
+        self.filter = []
+        self.theta_max = THETA_MAX_FACTOR * max(1.0, theta0)
+        self.theta_min = THETA_MIN_FACTOR * max(1.0, theta0)
+
     def warm_start(self, y: np.ndarray, w: np.ndarray) -> None:
         """Start from the multipliers ``y (m,)``, ``w (n,)`` (e.g. a previous result's)."""
         self.y, self.w = y, w
@@ -311,8 +212,7 @@ class SQPBase:
             with clock.phase("derivatives"):
                 ce, Je, g, c, f = self._evaluate(self.z)
             theta0 = float(np.abs(c).sum())
-            self.theta_max = THETA_MAX_FACTOR * max(1.0, theta0)
-            self.theta_min = THETA_MIN_FACTOR * max(1.0, theta0)
+            self._reset_filter(theta0)
             while True:
                 with clock.phase("hessian"):
                     blocks = self._curvature(Je)
