@@ -93,6 +93,18 @@ class _CircleNLP(StructuredNLP):
         return weights[:, 0, None, None] * 2.0 * np.eye(2)[None]
 
 
+def _dense_jacobian(nlp, z) -> np.ndarray:
+    """The NLP's constraint Jacobian ``(m, n)`` assembled densely from its element blocks
+    and linear rows (independent of the SQP's sparse patterns)."""
+    _, Je = nlp.element_jacobians(z)
+    B, mr, _ = Je.shape
+    J = np.zeros((nlp.num_constraints, nlp.num_variables))
+    rows = np.arange(B * mr).reshape(B, mr)
+    J[rows[:, :, None], nlp.element_cols[:, None, :]] = Je
+    J[B * mr :] = nlp.linear_matrix.toarray()
+    return J
+
+
 def _cartpole_problem(**kw) -> TrajectoryProblem:
     return TrajectoryProblem.swingup(CartpoleClosedForm(), "cartpole", **kw)
 
@@ -352,13 +364,7 @@ def test_kkt_and_defects_hold_at_the_returned_point(swingup):
     p = _cartpole_problem()
     nlp = HermiteSimpson(p)
     z, y, w = nlp.pack(swingup.x, swingup.u), swingup.multipliers, swingup.bound_multipliers
-    c, Je = nlp.element_jacobians(z)
-    B, mr, nb = Je.shape
-    J = np.zeros((nlp.num_constraints, nlp.num_variables))
-    rows = np.arange(B * mr).reshape(B, mr)
-    J[rows[:, :, None], nlp.element_cols[:, None, :]] = Je
-    J[B * mr :] = nlp.linear_matrix.toarray()
-    stat = nlp.gradient(z) + J.T @ y + w
+    stat = nlp.gradient(z) + _dense_jacobian(nlp, z).T @ y + w
     assert np.max(np.abs(stat)) <= SQPOptions().tolerance
     assert np.max(np.abs(nlp.constraints(z))) <= SQPOptions().feasibility_tolerance
     at_upper, at_lower = nlp.upper - z <= 1e-7, z - nlp.lower <= 1e-7
@@ -653,13 +659,7 @@ def test_interior_point_kkt_conditions_hold_at_the_returned_point():
     res = solve_nlp(nlp, nlp.initial_guess(), SQPOptions(max_iterations=200))
     assert res.status is SQPStatus.CONVERGED, res.message
     z, y, w = res.z, res.multipliers, res.bound_multipliers
-    _, Je = nlp.element_jacobians(z)
-    B, mr, _ = Je.shape
-    J = np.zeros((nlp.num_constraints, nlp.num_variables))
-    rows = np.arange(B * mr).reshape(B, mr)
-    J[rows[:, :, None], nlp.element_cols[:, None, :]] = Je
-    J[B * mr :] = nlp.linear_matrix.toarray()
-    stat = nlp.gradient(z) + J.T @ y + w
+    stat = nlp.gradient(z) + _dense_jacobian(nlp, z).T @ y + w
     assert np.max(np.abs(stat)) <= 1e-5 * max(1.0, np.max(np.abs(nlp.gradient(z))))
     assert res.max_defect() <= SQPOptions().feasibility_tolerance
     to_lower, to_upper = z - nlp.lower, nlp.upper - z
