@@ -64,7 +64,6 @@ true system; a controller that fails is drawn, not dropped.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
@@ -80,7 +79,7 @@ from hybridsmm.control import (
     swing_up_policy,
 )
 from hybridsmm.data import sample_transitions, train_val_split
-from hybridsmm.experiments.artifacts import load_trained_model, save_trained_model
+from hybridsmm.experiments.artifacts import load_trained_model, save_result, save_trained_model
 from hybridsmm.protocol import SWING_UP_PRESETS
 from hybridsmm.training import Trainer, TrainingConfig
 
@@ -229,7 +228,7 @@ def main(argv=None):
         "learned_model": fit,
         "results": results,
     }
-    (out / f"energy_swingup_{system.name}.json").write_text(json.dumps(summary, indent=2))
+    save_result(summary, out / f"energy_swingup_{system.name}.json")
     print(f"figure: {png.resolve()}")
     return summary
 

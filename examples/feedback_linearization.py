@@ -49,7 +49,6 @@ reached 0.069 rad and the BBNN 0.444 rad.)
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
@@ -70,6 +69,7 @@ from hybridsmm.control import (
     SinusoidalReference,
 )
 from hybridsmm.data import TransitionDataset, train_val_split
+from hybridsmm.experiments.artifacts import save_result
 from hybridsmm.training import Trainer, TrainingConfig
 
 DT = 0.01
@@ -212,7 +212,7 @@ def main(argv=None):
         "saturated_fraction": {k: c.saturation.fraction for k, c in controllers.items()},
         "bbnn_method": "LocalAffineComputedTorque: B̂ = ∂f/∂u at u=0 by autograd, one step",
     }
-    (out / "feedback_linearization.json").write_text(json.dumps(summary, indent=2))
+    save_result(summary, out / "feedback_linearization.json")
     print(f"figure: {png.resolve()}")
     return summary
 

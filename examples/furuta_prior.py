@@ -51,7 +51,6 @@ a learned friction 9.0e-6; (d) corrects the wrong URDF, learning link masses of 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import tempfile
 import time
@@ -61,6 +60,7 @@ import torch
 
 import hybridsmm as hs
 from hybridsmm import data
+from hybridsmm.experiments.artifacts import save_result
 from hybridsmm.metrics import test_mse
 from hybridsmm.training import Trainer, TrainingConfig
 from hybridsmm.urdf_tools import perturb_urdf
@@ -156,17 +156,15 @@ def main() -> None:
             )
 
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "results.json").write_text(
-        json.dumps(
-            {
-                "steps": steps,
-                "n_test": n_test,
-                "seed": args.seed,
-                "periodic": not args.raw_angles,
-                "rows": rows,
-            },
-            indent=1,
-        )
+    save_result(
+        {
+            "steps": steps,
+            "n_test": n_test,
+            "seed": args.seed,
+            "periodic": not args.raw_angles,
+            "rows": rows,
+        },
+        args.out / "results.json",
     )
     png = plot(rows, sizes, args.out / "furuta_prior.png")
     print(f"\nwrote {args.out / 'results.json'} and {png}")

@@ -67,6 +67,7 @@ from hybridsmm.control import (  # noqa: E402
     SinusoidalReference,
 )
 from hybridsmm.data import TransitionDataset, train_val_split  # noqa: E402
+from hybridsmm.experiments.artifacts import save_result  # noqa: E402
 from hybridsmm.identification import write_identified_urdf  # noqa: E402
 from hybridsmm.training import Trainer, TrainingConfig  # noqa: E402
 
@@ -253,7 +254,7 @@ def main(argv=None):
         "identified_urdf": str(urdf_out),
     }
     path = out / "identify_arm.json"
-    path.write_text(json.dumps(summary, indent=2, default=float))
+    save_result(json.loads(json.dumps(summary, default=float)), path)
     print(f"wrote {path}, {png} and {urdf_out}")
     return summary
 

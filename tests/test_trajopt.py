@@ -11,6 +11,7 @@ import scipy.sparse as sp
 import torch
 
 from hybridsmm.exceptions import (
+    DifferentiabilityError,
     InvalidValueError,
     NonFiniteError,
     NotPositiveDefiniteError,
@@ -256,6 +257,23 @@ def test_toy_nlp_reaches_known_optimum(hessian):
     np.testing.assert_allclose(res.multipliers, [y], rtol=1e-5)
     np.testing.assert_allclose(res.bound_multipliers[1], 2 * (1 - 0.2) - 2 * y * 0.2, rtol=1e-5)
     assert res.kkt_residual <= 1e-6 and res.max_defect() <= 1e-8
+
+
+class _FirstOrderCircleNLP(_CircleNLP):
+    """The same NLP without exact second derivatives (the base class's default)."""
+
+    element_hessians = StructuredNLP.element_hessians
+
+
+def test_nlp_without_second_derivatives_needs_a_quasi_newton_hessian():
+    nlp = _FirstOrderCircleNLP()
+    with pytest.raises(DifferentiabilityError, match="hessian='bfgs'"):
+        nlp.element_hessians(np.zeros(2), np.ones((1, 1)))
+    with pytest.raises(DifferentiabilityError):
+        solve_nlp(nlp, np.array([0.0, -1.0]), SQPOptions(hessian="exact"))
+    res = solve_nlp(nlp, np.array([0.0, -1.0]), SQPOptions(hessian="bfgs", max_iterations=200))
+    assert res.success, res.message
+    np.testing.assert_allclose(res.z, [math.sqrt(0.96), 0.2], atol=1e-7)
 
 
 def test_lqr_matches_finite_horizon_riccati():

@@ -192,7 +192,6 @@ class InteriorPointSQP(SQPBase):
         mu_min = self.mu_min
         with clock.phase("other"):
             ce, Je, g, c, f = self._start()
-            theta0 = float(np.abs(c).sum())
             while True:
                 sL, sU = self._slacks(self.z)
                 # the barrier Hessian Σ = v/s (eq. (13)) does not depend on μ: set before assembly
@@ -214,7 +213,7 @@ class InteriorPointSQP(SQPBase):
                 while self.mu > mu_min and max(self._errors(g, J, c, self.mu)) <= (
                     BARRIER_TOL_FACTOR * self.mu
                 ):
-                    self._decrease_mu(mu_min, theta0)
+                    self._decrease_mu(mu_min)
                 gphi = (
                     self.f_scale * g
                     - np.where(self.has_lo, self.mu / sL, 0.0)
@@ -246,7 +245,7 @@ class InteriorPointSQP(SQPBase):
                     self._record(f, c, kkt, self.z, 0.0, "multipliers", phi, 0.0, 0, how, shift)
                     self._bound_multiplier_step(self.z, step.d, sL, sU)
                     self.y = step.y.copy()
-                    self._decrease_mu(mu_min, theta0)
+                    self._decrease_mu(mu_min)
                 elif found is None:
                     reason = "qp" if not step.ok else "line search"
                     qp.extra_diagonal = np.zeros(nlp.num_variables)
@@ -272,11 +271,11 @@ class InteriorPointSQP(SQPBase):
             status, message, f, kkt, c, self.y / s, (self.vU - self.vL) / s, t_start
         )
 
-    def _decrease_mu(self, mu_min: float, theta0: float) -> None:
+    def _decrease_mu(self, mu_min: float) -> None:
         """μ ← max(μ_min, min(κ_μ μ, μ^θ_μ)) (W&B eq. (7)); a new barrier problem gets a
         new filter."""
         self.mu = max(mu_min, min(MU_LINEAR_DECREASE * self.mu, self.mu**MU_SUPERLINEAR_POWER))
-        self._reset_filter(theta0)
+        self._reset_filter(self.theta0)
 
     def _mark_active(self, z: np.ndarray) -> None:  # no active set: the barrier holds bounds
         self.active = np.zeros(0, dtype=np.int64)

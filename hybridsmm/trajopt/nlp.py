@@ -24,7 +24,7 @@ from typing import TypeVar
 import numpy as np
 import scipy.sparse as sp
 
-from ..exceptions import InvalidValueError, UnknownNameError
+from ..exceptions import DifferentiabilityError, InvalidValueError, UnknownNameError
 
 __all__ = [
     "StructuredNLP",
@@ -120,8 +120,12 @@ class StructuredNLP(ABC):
         Args:
             z: ``(n,)`` point.
             weights: ``(B, mr)`` multipliers :math:`y_b`.
+
+        Raises:
+            DifferentiabilityError: an NLP without exact second derivatives (the default;
+                the SQP then needs ``hessian="bfgs"`` or ``"gauss_newton"``).
         """
-        raise NotImplementedError(
+        raise DifferentiabilityError(
             f"{type(self).__name__} has no exact second derivatives; "
             "use SQPOptions(hessian='bfgs') or 'gauss_newton'"
         )

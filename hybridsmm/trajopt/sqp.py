@@ -253,10 +253,12 @@ class SQPBase:
         return self._result(status, message, f, kkt, c, self.y, self.w, t_start)
 
     def _start(self):
-        """Evaluate at the initial point and reset the filter from its violation θ_0."""
+        """Evaluate at the initial point and reset the filter from its violation θ_0
+        (kept as ``theta0``: a new barrier problem's filter starts from it too)."""
         with self.clock.phase("derivatives"):
             ce, Je, g, c, f = self._evaluate(self.z)
-        self._reset_filter(float(np.abs(c).sum()))
+        self.theta0 = float(np.abs(c).sum())
+        self._reset_filter(self.theta0)
         return ce, Je, g, c, f
 
     def _result(self, status, message, f, kkt, c, y, w, t_start) -> SQPResult:
