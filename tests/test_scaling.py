@@ -104,6 +104,30 @@ def test_calibrated_initial_model_matches_the_data_scales(kind):
 
 
 @pytest.mark.parametrize("kind", ["smmc", "bbnn"])
+def test_structured_networks_take_raw_angles_in_radians(kind):
+    """Cart-pole (q = (x [m], θ [rad])): every network of a structured model sees θ as it is
+    (shift 0, scale 1 rad) and x standardised; the BBNN standardises both."""
+    sys_ = hs.systems.load("cartpole")
+    ds = sample_transitions(sys_, 512, 0)
+    model = hs.build_model(kind, sys_)
+    s = calibrate(model, ds)
+    q = ds.x[:, :2]
+    std, mean = q.std(0), q.mean(0)
+    if kind == "bbnn":
+        torch.testing.assert_close(s.q_scale, std)
+        torch.testing.assert_close(model.net.in_scale[:2], std)
+        torch.testing.assert_close(model.net.in_shift[:2], mean)
+        return
+    torch.testing.assert_close(s.q_scale, torch.stack([std[0], torch.tensor(1.0)]))
+    torch.testing.assert_close(s.q_shift, torch.stack([mean[0], torch.tensor(0.0)]))
+    nets = [m.net for m in (model.mass, model.potential, model.input, model.dissipation_term)]
+    for net in nets:  # q is the first nq inputs of each
+        torch.testing.assert_close(net.in_scale[:2], s.q_scale)
+        torch.testing.assert_close(net.in_shift[:2], s.q_shift)
+    assert float(std[1]) > 3.0  # the paper's samples span [-2π, 2π]: 3.6 rad, not 1
+
+
+@pytest.mark.parametrize("kind", ["smmc", "bbnn"])
 def test_training_is_invariant_to_the_units_of_u(kind):
     """u logged in other units (×500): the calibrated model trains to the same predictions."""
     sys_ = hs.systems.load("cartpole")
