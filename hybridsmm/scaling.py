@@ -126,7 +126,7 @@ class DataScales:
         periodic: tuple[bool, ...] | None = None,
         angles: tuple[bool, ...] | None = None,
     ) -> DataScales:
-        """Statistics of transitions ``x (n, 2nq)``, ``u (n, nu)``, ``x_next (n, 2nq)``.
+        r"""Statistics of transitions ``x (n, 2nq)``, ``u (n, nu)``, ``x_next (n, 2nq)``.
 
         Args:
             periodic: ``(nq,)`` mask of angles the networks embed as ``(cos, sin)``.
