@@ -33,7 +33,7 @@ A full-size run (2048 transitions, 150 epochs per model), regenerated with
 ``python examples/identify_arm.py --out docs/results/examples/identify_arm``: the hybrid's
 test MSE is 1.1e-8 against 1.3e-2 (SMM-C) and 3.8e-2 (BBNN); it recovers every gear,
 armature and friction coefficient to within 0.4 %, and its computed-torque tracking on the
-true plant (RMS 1.234e-3 rad) equals the true model's, where the SMM-C's is 2.9e-2, the
+true plant (RMS 1.234e-3 rad) equals the true model's, where the SMM-C's is 4.2e-2, the
 BBNN's 1.0e-1, and the URDF alone (no gears, no armature) diverges.
 
 .. image:: /results/examples/identify_arm/identify_arm.png

@@ -8,12 +8,14 @@ once, from the training data, before training:
 
 * inputs of every network are standardised, :math:`\hat q = (q - \mu_q)/\ell`,
   :math:`\hat{\dot q} = (\dot q - \mu_{\dot q})/s_{\dot q}`, :math:`\hat u = u / s_u`, with
-  one exception: the angles of a structured model keep their own unit, :math:`\hat q = q`
-  and :math:`\ell = 1` rad, whether fed raw or as :math:`(\cos q, \sin q)`. The rigid-body
-  terms :math:`M(q), V(q), B(q)` are trigonometric in the joint angles with frequencies of
-  order one per radian, whatever range the data cover; standardising by the data's spread
-  instead (3.6 rad for the paper's uniform samples on :math:`[-2\pi, 2\pi]`) asks the first
-  layer for 3.6× larger weights before it can draw one period. Measured at N = 1024
+  one exception: an angle of a structured model whose data spread more than a radian keeps
+  its own unit, :math:`\hat q = q` and :math:`\ell = 1` rad (as angles fed as
+  :math:`(\cos q, \sin q)` always do): the unit of the networks' input is the finer of the
+  data's spread and the radian. The rigid-body terms :math:`M(q), V(q), B(q)` are
+  trigonometric in the joint angles with frequencies of order one per radian, whatever range
+  the data cover; standardising by a wide spread (3.6 rad for the paper's uniform samples on
+  :math:`[-2\pi, 2\pi]`) asks the first layer for 3.6× larger weights before it can draw
+  one period, while data within a radian are best standardised. Measured at N = 1024
   (paper protocol, 2000 epochs): the SMM-C's test MSE fell 3.3× on the cart-pole, 1.4× on
   the Furuta pendulum, 1.5× on the double cart-pole (seed 0) and 1.5× on the acrobot
   (median of 3 seeds), its training loss 1.3–7× everywhere. The BBNN keeps standardised
@@ -79,13 +81,16 @@ from .components import (
 from .exceptions import DataError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 
-__all__ = ["DataScales", "calibrate", "is_calibrated", "fit_physical_terms"]
+__all__ = ["DataScales", "calibrate", "is_calibrated", "fit_physical_terms", "RADIAN"]
 
 _log = logging.getLogger(__name__)
 
 #: a scale below this fraction of the largest scale of its kind is replaced by that
 #: largest scale (a coordinate the data never moves carries no information about its size)
 _REL_FLOOR = 1e-6
+#: one radian [rad], the unit in which a structured model's angles are fed when the data
+#: spread wider than it (below it they are standardised like any other coordinate)
+RADIAN = 1.0
 #: a learned force term is scaled to at least this fraction of the data's whole generalised
 #: force, so a nearly exact known model still leaves its residual room to learn
 _RESIDUAL_FLOOR = 1e-3
@@ -100,9 +105,9 @@ class DataScales:
     r"""Per-coordinate statistics of a training set (float64 tensors).
 
     Attributes:
-        q_shift: ``(nq,)`` mean position (0 for the angles of a structured model) [rad or m].
-        q_scale: ``(nq,)`` length scale :math:`\ell` (std; 1 rad for the angles of a
-            structured model).
+        q_shift: ``(nq,)`` mean position (0 for angles fed in radians) [rad or m].
+        q_scale: ``(nq,)`` length scale :math:`\ell` (std; 1 rad for angles fed in radians:
+            periodic ones, and raw ones of a structured model spread wider than a radian).
         v_shift: ``(nq,)`` mean velocity [rad/s or m/s].
         v_scale: ``(nq,)`` std of the velocity [rad/s or m/s].
         u_scale: ``(nu,)`` RMS input (no shift: :math:`B(q) u` stays linear in ``u``).
@@ -131,7 +136,8 @@ class DataScales:
         Args:
             periodic: ``(nq,)`` mask of angles the networks embed as ``(cos, sin)``.
             angles: ``(nq,)`` mask of angles fed raw that keep their own unit, the radian
-                (shift 0, :math:`\ell` = 1 rad) instead of the data's mean and spread.
+                (shift 0, :math:`\ell` = 1 rad), where the data spread wider than
+                ``RADIAN`` (a narrower spread is standardised as for any coordinate).
 
         Raises:
             DataError: fewer than two samples, or non-finite statistics.
@@ -143,8 +149,9 @@ class DataScales:
         q, v = x[:, :nq], x[:, nq:]
         a = (x_next[:, nq:] - v) / float(dt)
         per = torch.zeros(nq, dtype=torch.bool) if periodic is None else torch.tensor(periodic)
-        if angles is not None:
-            per = per | torch.tensor(angles, dtype=torch.bool)
+        if angles is not None:  # in radians where the data spread wider than a radian
+            wide = q.std(0) >= RADIAN
+            per = per | (torch.tensor(angles, dtype=torch.bool) & wide)
         q_shift = torch.where(per, 0.0, q.mean(0))
         q_scale = torch.where(per, 1.0, _floored(q.std(0)))
         out = cls(

@@ -7,7 +7,7 @@ import hybridsmm as hs
 from hybridsmm.components import MLP
 from hybridsmm.data import TransitionDataset, sample_transitions
 from hybridsmm.exceptions import DataError, NonFiniteError, ShapeError
-from hybridsmm.scaling import DataScales, calibrate, is_calibrated
+from hybridsmm.scaling import RADIAN, DataScales, calibrate, is_calibrated
 
 
 @pytest.fixture(autouse=True)
@@ -125,6 +125,20 @@ def test_structured_networks_take_raw_angles_in_radians(kind):
         torch.testing.assert_close(net.in_scale[:2], s.q_scale)
         torch.testing.assert_close(net.in_shift[:2], s.q_shift)
     assert float(std[1]) > 3.0  # the paper's samples span [-2π, 2π]: 3.6 rad, not 1
+    # data within a radian of the upright: the angle is standardised like the cart position
+    narrow = TransitionDataset(
+        ds.x * torch.tensor([1.0, 0.05, 1.0, 1.0]),
+        ds.u,
+        ds.x_next,
+        dt=ds.dt,
+        system=ds.system,
+        angle_mask=ds.angle_mask,
+    )
+    s = calibrate(model, narrow, overwrite=True)
+    q = narrow.x[:, :2]
+    assert float(q.std(0)[1]) < RADIAN
+    torch.testing.assert_close(s.q_scale, q.std(0))
+    torch.testing.assert_close(model.mass.net.in_shift[:2], q.mean(0))
 
 
 @pytest.mark.parametrize("kind", ["smmc", "bbnn"])
