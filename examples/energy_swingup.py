@@ -30,23 +30,23 @@ Results
 
 A full-size run, regenerated with
 ``python examples/energy_swingup.py --out docs/results/examples/energy_swingup`` (best
-validation loss 2.4e-3, 414 s of CPU): **the true-model controller swings up, the learned
+validation loss 5.5e-3, 245 s of CPU): **the true-model controller swings up, the learned
 SMM-C's does not.** With the true model's energies the LQR takes over at 1.35 s, the state
 stays within 0.1 of the goal from 5.55 s and ends 3e-6 from it, without saturating. With
 the learned SMM-C's energies the pendulum is pumped too hard (the true energy error in the
-figure reaches +12 within 0.3 s and +15 before the first pass, against +3 for the
-reference), passes the upright with the arm far from its goal, the LQR never takes over,
-and the arm keeps spinning (final error 16, 9 % of the inputs saturated). An earlier
-model, trained before the SMM-C took its angles in radians (validation loss 5.5e-3),
-failed the same way (final error 12).
+figure reaches +20 within 0.4 s and +30 before the first pass, against +3 for the
+reference), passes the upright with the arm far from its goal, the LQR never takes over, and the arm keeps spinning (final error 12, 4.7 %
+of the inputs saturated). A smaller run (2048 transitions, validation loss 1.0e-2) failed
+the same way.
 
 Why: the learned model's *dynamics* are good, its *energies* are not the robot's. At rest
 (``q̇ = 0``) the true pendulum's gravitational acceleration :math:`M^{-1}\nabla V` is
-±7.2 rad/s² at ±90°; the learned :math:`M^{-1}(\nabla V - \tilde F)` gives 6.9 and 7.1,
-close, but its :math:`M^{-1}\nabla V` alone gives −4.7 and +9.7: the network for the
+±7.2 rad/s² at ±90°; the learned :math:`M^{-1}(\nabla V - \tilde F)` gives 6.2 to 8.0,
+close, but its :math:`M^{-1}\nabla V` alone gives −11.6 and +2.3: the network for the
 generalised force :math:`\tilde F(q, \dot q)` has absorbed part of gravity. The
 one-step loss only sees the sum, so a fully learned SMM-C's :math:`T + V` is not the
-energy to pump. The energy controller needs a potential
+energy to pump (along the reference swing-up its energy error starts at −46 where the
+true one is −14, in the same normalised units). The energy controller needs a potential
 that carries all of gravity: a known or residual potential (:doc:`/prior_knowledge`), or
 a force network constrained to vanish at rest. The figure shows both controllers on the
 true system; a controller that fails is drawn, not dropped.

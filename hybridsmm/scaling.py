@@ -7,19 +7,8 @@ must be. A fixed initialisation is therefore right for one system and wrong for 
 once, from the training data, before training:
 
 * inputs of every network are standardised, :math:`\hat q = (q - \mu_q)/\ell`,
-  :math:`\hat{\dot q} = (\dot q - \mu_{\dot q})/s_{\dot q}`, :math:`\hat u = u / s_u`, with
-  one exception: an angle of a structured model whose data spread more than a radian keeps
-  its own unit, :math:`\hat q = q` and :math:`\ell = 1` rad (as angles fed as
-  :math:`(\cos q, \sin q)` always do): the unit of the networks' input is the finer of the
-  data's spread and the radian. The rigid-body terms :math:`M(q), V(q), B(q)` are
-  trigonometric in the joint angles with frequencies of order one per radian, whatever range
-  the data cover; standardising by a wide spread (3.6 rad for the paper's uniform samples on
-  :math:`[-2\pi, 2\pi]`) asks the first layer for 3.6× larger weights before it can draw
-  one period, while data within a radian are best standardised. Measured at N = 1024
-  (paper protocol, 2000 epochs): the SMM-C's test MSE fell 3.3× on the cart-pole, 1.4× on
-  the Furuta pendulum, 1.5× on the double cart-pole (seed 0) and 1.5× on the acrobot
-  (median of 3 seeds), its training loss 1.3–7× everywhere. The BBNN keeps standardised
-  angles: in radians it was better on two systems and worse on two (Furuta 0.64 → 1.30);
+  :math:`\hat{\dot q} = (\dot q - \mu_{\dot q})/s_{\dot q}`, :math:`\hat u = u / s_u` (angles
+  fed as :math:`(\cos q, \sin q)` are left as they are, with :math:`\ell = 1` rad);
 * a learned mass matrix starts at :math:`M_0 \approx \mathrm{diag}\big(1/(s_{\ddot q,i}\,
   \ell_i)\big)`: with a potential of unit energy scale, gravity-like forces
   :math:`\partial V/\partial q_i \sim 1/\ell_i` then give accelerations of the data's size
@@ -81,16 +70,13 @@ from .components import (
 from .exceptions import DataError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 
-__all__ = ["DataScales", "calibrate", "is_calibrated", "fit_physical_terms", "RADIAN"]
+__all__ = ["DataScales", "calibrate", "is_calibrated", "fit_physical_terms"]
 
 _log = logging.getLogger(__name__)
 
 #: a scale below this fraction of the largest scale of its kind is replaced by that
 #: largest scale (a coordinate the data never moves carries no information about its size)
 _REL_FLOOR = 1e-6
-#: one radian [rad], the unit in which a structured model's angles are fed when the data
-#: spread wider than it (below it they are standardised like any other coordinate)
-RADIAN = 1.0
 #: a learned force term is scaled to at least this fraction of the data's whole generalised
 #: force, so a nearly exact known model still leaves its residual room to learn
 _RESIDUAL_FLOOR = 1e-3
@@ -105,9 +91,8 @@ class DataScales:
     r"""Per-coordinate statistics of a training set (float64 tensors).
 
     Attributes:
-        q_shift: ``(nq,)`` mean position (0 for angles fed in radians) [rad or m].
-        q_scale: ``(nq,)`` length scale :math:`\ell` (std; 1 rad for angles fed in radians:
-            periodic ones, and raw ones of a structured model spread wider than a radian).
+        q_shift: ``(nq,)`` mean position (0 for periodic angles) [rad or m].
+        q_scale: ``(nq,)`` length scale :math:`\ell` (std; 1 rad for periodic angles).
         v_shift: ``(nq,)`` mean velocity [rad/s or m/s].
         v_scale: ``(nq,)`` std of the velocity [rad/s or m/s].
         u_scale: ``(nu,)`` RMS input (no shift: :math:`B(q) u` stays linear in ``u``).
@@ -129,15 +114,11 @@ class DataScales:
         x_next: torch.Tensor,
         dt: float,
         periodic: tuple[bool, ...] | None = None,
-        angles: tuple[bool, ...] | None = None,
     ) -> DataScales:
-        r"""Statistics of transitions ``x (n, 2nq)``, ``u (n, nu)``, ``x_next (n, 2nq)``.
+        """Statistics of transitions ``x (n, 2nq)``, ``u (n, nu)``, ``x_next (n, 2nq)``.
 
         Args:
             periodic: ``(nq,)`` mask of angles the networks embed as ``(cos, sin)``.
-            angles: ``(nq,)`` mask of angles fed raw that keep their own unit, the radian
-                (shift 0, :math:`\ell` = 1 rad), where the data spread wider than
-                ``RADIAN`` (a narrower spread is standardised as for any coordinate).
 
         Raises:
             DataError: fewer than two samples, or non-finite statistics.
@@ -149,9 +130,6 @@ class DataScales:
         q, v = x[:, :nq], x[:, nq:]
         a = (x_next[:, nq:] - v) / float(dt)
         per = torch.zeros(nq, dtype=torch.bool) if periodic is None else torch.tensor(periodic)
-        if angles is not None:  # in radians where the data spread wider than a radian
-            wide = q.std(0) >= RADIAN
-            per = per | (torch.tensor(angles, dtype=torch.bool) & wide)
         q_shift = torch.where(per, 0.0, q.mean(0))
         q_scale = torch.where(per, 1.0, _floored(q.std(0)))
         out = cls(
@@ -168,15 +146,9 @@ class DataScales:
         return out
 
     @classmethod
-    def from_dataset(
-        cls,
-        dataset,
-        periodic: tuple[bool, ...] | None = None,
-        angles: tuple[bool, ...] | None = None,
-    ) -> DataScales:
+    def from_dataset(cls, dataset, periodic: tuple[bool, ...] | None = None) -> DataScales:
         """Statistics of a :class:`~hybridsmm.data.TransitionDataset` or of the one-step
-        windows of a :class:`~hybridsmm.data.TrajectoryDataset` (``periodic``, ``angles``:
-        as in :meth:`from_arrays`)."""
+        windows of a :class:`~hybridsmm.data.TrajectoryDataset`."""
         if hasattr(dataset, "x_next"):
             x, u, xn = dataset.x, dataset.u, dataset.x_next
         elif hasattr(dataset, "windows"):
@@ -187,7 +159,7 @@ class DataScales:
                 f"cannot compute data scales from a {type(dataset).__name__}; pass a "
                 "TransitionDataset or TrajectoryDataset"
             )
-        return cls.from_arrays(x, u, xn, dataset.dt, periodic, angles)
+        return cls.from_arrays(x, u, xn, dataset.dt, periodic)
 
 
 def _floored(s: torch.Tensor) -> torch.Tensor:
@@ -245,10 +217,7 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
     if not nets or (is_calibrated(model) and not overwrite):
         return None
     periodic = _periodic_mask(nets, nq)
-    # the networks of a structured model take raw angles in radians (module docstring); a
-    # black-box network's inputs are standardised like the rest of its inputs
-    angles = model.angle_mask if isinstance(model, StructuredMechanicalModel) else None
-    s = DataScales.from_dataset(dataset, periodic, angles)
+    s = DataScales.from_dataset(dataset, periodic)
     dtype = next((p.dtype for p in model.parameters()), torch.float64)
     if isinstance(model, BlackBoxModel):
         model.net.set_normalization(

@@ -7,7 +7,7 @@ import hybridsmm as hs
 from hybridsmm.components import MLP
 from hybridsmm.data import TransitionDataset, sample_transitions
 from hybridsmm.exceptions import DataError, NonFiniteError, ShapeError
-from hybridsmm.scaling import RADIAN, DataScales, calibrate, is_calibrated
+from hybridsmm.scaling import DataScales, calibrate, is_calibrated
 
 
 @pytest.fixture(autouse=True)
@@ -101,44 +101,6 @@ def test_calibrated_initial_model_matches_the_data_scales(kind):
     a = model.acceleration(ds.x[:, :nq], ds.x[:, nq:], ds.u)
     ratio = a.std(0) / s.a_scale
     assert ((ratio > 0.01) & (ratio < 100)).all(), ratio
-
-
-@pytest.mark.parametrize("kind", ["smmc", "bbnn"])
-def test_structured_networks_take_raw_angles_in_radians(kind):
-    """Cart-pole (q = (x [m], θ [rad])): every network of a structured model sees θ as it is
-    (shift 0, scale 1 rad) and x standardised; the BBNN standardises both."""
-    sys_ = hs.systems.load("cartpole")
-    ds = sample_transitions(sys_, 512, 0)
-    model = hs.build_model(kind, sys_)
-    s = calibrate(model, ds)
-    q = ds.x[:, :2]
-    std, mean = q.std(0), q.mean(0)
-    if kind == "bbnn":
-        torch.testing.assert_close(s.q_scale, std)
-        torch.testing.assert_close(model.net.in_scale[:2], std)
-        torch.testing.assert_close(model.net.in_shift[:2], mean)
-        return
-    torch.testing.assert_close(s.q_scale, torch.stack([std[0], torch.tensor(1.0)]))
-    torch.testing.assert_close(s.q_shift, torch.stack([mean[0], torch.tensor(0.0)]))
-    nets = [m.net for m in (model.mass, model.potential, model.input, model.dissipation_term)]
-    for net in nets:  # q is the first nq inputs of each
-        torch.testing.assert_close(net.in_scale[:2], s.q_scale)
-        torch.testing.assert_close(net.in_shift[:2], s.q_shift)
-    assert float(std[1]) > 3.0  # the paper's samples span [-2π, 2π]: 3.6 rad, not 1
-    # data within a radian of the upright: the angle is standardised like the cart position
-    narrow = TransitionDataset(
-        ds.x * torch.tensor([1.0, 0.05, 1.0, 1.0]),
-        ds.u,
-        ds.x_next,
-        dt=ds.dt,
-        system=ds.system,
-        angle_mask=ds.angle_mask,
-    )
-    s = calibrate(model, narrow, overwrite=True)
-    q = narrow.x[:, :2]
-    assert float(q.std(0)[1]) < RADIAN
-    torch.testing.assert_close(s.q_scale, q.std(0))
-    torch.testing.assert_close(model.mass.net.in_shift[:2], q.mean(0))
 
 
 @pytest.mark.parametrize("kind", ["smmc", "bbnn"])
