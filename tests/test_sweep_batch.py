@@ -56,10 +56,27 @@ def test_batched_sweep_writes_every_cell_and_resumes(tmp_path):
 def test_fig2_preset_is_the_committed_study_smallest_sizes_first():
     st = sweep.load_study("fig2")
     gen = [c for c in st.cells if c.kind == "generalization"]
-    assert len(gen) == 4 * 2 * 6 * 3 * 2  # systems x models x sizes x seeds x (raw, periodic)
+    # systems x models x sizes x seeds x (raw, periodic), then Table 1's extra models:
+    # seeds 3 and 4 at N = 8192 on its three systems, and the cart-pole BBNN-32768 x 5
+    assert len(gen) == 4 * 2 * 6 * 3 * 2 + 3 * 2 * 2 + 5
     sizes = [c.params["n_train"] for c in sweep._order(gen)]
-    assert sizes == sorted(sizes) and sizes[0] == 256 and sizes[-1] == 8192
+    assert sizes == sorted(sizes) and sizes[0] == 256 and sizes[-1] == 32768
     assert {c.params.get("periodic", False) for c in gen} == {False, True}
+    # Table 1's swing-ups: 3 systems x (SMM-C, BBNN) x 5 seeds, the true model once per
+    # system, BBNN-32768 x 5; each loads the weights of a generalization cell of the study
+    swing = [c for c in st.cells if c.kind == "swingup"]
+    assert len(swing) == 3 * 2 * 5 + 3 + 5
+    trained = {
+        (c.params["system"], c.params["model"], c.params["n_train"], c.params["seed"])
+        for c in gen
+        if not c.params.get("periodic", False)
+    }
+    for c in swing:
+        p = c.params
+        if p["model"] != "true":
+            assert (p["system"], p["model"], p["n_train"], p["seed"]) in trained, p
+            assert p["epochs"] == 2000 and p["grid"] == "paper"
+    assert [c.kind for c in sweep._order(st.cells)][-len(swing) :] == ["swingup"] * len(swing)
 
 
 def test_compiled_sweep_trains_cells_alone_with_unchanged_ids(tmp_path, monkeypatch):
