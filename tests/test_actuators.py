@@ -124,14 +124,14 @@ def test_least_squares_start_recovers_gear_armature_and_friction(geared_urdf):
     assert fit["gear"][0] == pytest.approx(GEAR, rel=2e-2)
     assert fit["armature"][1] == pytest.approx(0.3, rel=5e-2)
     assert fit["viscous"] == pytest.approx(list(true.robot.damping), rel=0.1, abs=2e-2)
-    assert float(model.input.gear[0]) == pytest.approx(fit["gear"][0])
+    assert float(model.input.gear[0].detach()) == pytest.approx(fit["gear"][0])
     # calibrate runs it once (terms marked from_data), then leaves the values alone
     other = hs.from_urdf(urdf_only, input="gear")
     hs.scaling.calibrate(other, train)
-    g1 = float(other.input.gear[0])
+    g1 = float(other.input.gear[0].detach())
     assert g1 == pytest.approx(GEAR, rel=5e-2)
     hs.scaling.calibrate(other, train)
-    assert float(other.input.gear[0]) == g1
+    assert float(other.input.gear[0].detach()) == g1
 
 
 def test_calibrate_starts_a_psd_mass_residual_at_one_percent_of_the_known_diagonal():
