@@ -770,3 +770,21 @@ def test_auto_falls_back_to_the_active_set_when_the_interior_point_fails(monkeyp
     assert auto.iterations == ip.iterations + active.iterations == len(auto.history)
     assert "forced failure" in auto.message and "active set: converged" in auto.message
     assert auto.timings.parts_sum() == pytest.approx(auto.timings.total)
+
+
+def test_interior_point_restarts_multipliers_after_restoration():
+    """After the restoration phase (which moves z without multipliers) the bound multipliers
+    restart on the central path, v s = μ, and the equality multipliers at zero, as IPOPT's
+    default does: a stale y would carry the old point's constraint curvature into W."""
+    from hybridsmm.trajopt import interior
+
+    nlp = _CircleNLP()
+    run = interior.InteriorPointSQP(nlp, np.array([0.3, -0.5]), SQPOptions())
+    run.y = np.array([5.0])
+    run.vU = np.array([0.0, 123.0])
+    run.z = np.array([0.6, 0.1])  # where the restoration phase left it
+    run._reset_bound_multipliers()
+    np.testing.assert_array_equal(run.y, [0.0])
+    _, sU = run._slacks(run.z)
+    assert run.vU[1] * sU[1] == pytest.approx(run.mu) and run.vU[0] == 0.0
+    assert sU[1] == pytest.approx(0.1 + interior.BOUND_RELAX_FACTOR)

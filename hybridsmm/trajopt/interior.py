@@ -281,11 +281,16 @@ class InteriorPointSQP(SQPBase):
         self.active = np.zeros(0, dtype=np.int64)
 
     def _reset_bound_multipliers(self) -> None:
-        """After restoration: multipliers consistent with the barrier, v = μ / s (the
-        central path), since the restoration phase moved z without them."""
+        """After restoration: bound multipliers consistent with the barrier, v = μ / s (the
+        central path), and the equality multipliers zero, since the restoration phase moved
+        z without them. IPOPT does the same with its default ``constr_mult_reset_threshold``
+        = 0 (no least-squares estimate is kept): the Lagrangian's Hessian restarts from the
+        cost's, so the steps after restoration need no inertia correction for the stale
+        curvature of the old multipliers (double cart-pole: shifts of 1e3-6e6 before)."""
         sL, sU = self._slacks(self.z)
         self.vL = np.where(self.has_lo, self.mu / sL, 0.0)
         self.vU = np.where(self.has_hi, self.mu / sU, 0.0)
+        self.y = np.zeros_like(self.y)
         self.previous = None
 
     def _bound_multiplier_step(self, z_new, d, sL, sU) -> None:
