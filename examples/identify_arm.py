@@ -47,7 +47,6 @@ BBNN's 1.0e-1, and the URDF alone (no gears, no armature) diverges.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 import xml.etree.ElementTree as ET
@@ -254,7 +253,7 @@ def main(argv=None):
         "identified_urdf": str(urdf_out),
     }
     path = out / "identify_arm.json"
-    save_result(json.loads(json.dumps(summary, default=float)), path)
+    save_result(summary, path)
     print(f"wrote {path}, {png} and {urdf_out}")
     return summary
 

@@ -783,7 +783,7 @@ def test_interior_point_restarts_multipliers_after_restoration():
     run.y = np.array([5.0])
     run.vU = np.array([0.0, 123.0])
     run.z = np.array([0.6, 0.1])  # where the restoration phase left it
-    run._reset_bound_multipliers()
+    run._reset_multipliers()
     np.testing.assert_array_equal(run.y, [0.0])
     _, sU = run._slacks(run.z)
     assert run.vU[1] * sU[1] == pytest.approx(run.mu) and run.vU[0] == 0.0

@@ -254,7 +254,7 @@ class InteriorPointSQP(SQPBase):
                     if outcome is not None:
                         status, message = outcome
                         break
-                    self._reset_bound_multipliers()
+                    self._reset_multipliers()
                 else:
                     z_new, used, alpha, kind, phi_t, theta_t = found
                     self._record(
@@ -280,7 +280,7 @@ class InteriorPointSQP(SQPBase):
     def _mark_active(self, z: np.ndarray) -> None:  # no active set: the barrier holds bounds
         self.active = np.zeros(0, dtype=np.int64)
 
-    def _reset_bound_multipliers(self) -> None:
+    def _reset_multipliers(self) -> None:
         """After restoration: bound multipliers consistent with the barrier, v = μ / s (the
         central path), and the equality multipliers zero, since the restoration phase moved
         z without them. IPOPT does the same with its default ``constr_mult_reset_threshold``
