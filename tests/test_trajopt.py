@@ -773,18 +773,67 @@ def test_auto_falls_back_to_the_active_set_when_the_interior_point_fails(monkeyp
 
 
 def test_interior_point_restarts_multipliers_after_restoration():
-    """After the restoration phase (which moves z without multipliers) the bound multipliers
-    restart on the central path, v s = μ, and the equality multipliers at zero, as IPOPT's
-    default does: a stale y would carry the old point's constraint curvature into W."""
+    """After the restoration phase (which moves z without multipliers), IPOPT's rules: the
+    bound multipliers take the primal-dual step of eq. (12) for the whole restoration's
+    change of the slacks (v' = μ/s - v Δs/s, closed form here), all restart at 1 if one
+    exceeds ``BOUND_MULT_RESET_THRESHOLD``, and the equality multipliers restart at zero: a
+    stale y would carry the old point's constraint curvature into W."""
+    from hybridsmm.trajopt import interior
+
+    nlp = _CircleNLP()  # one bound, z1 <= 0.2
+    run = interior.InteriorPointSQP(nlp, np.array([0.3, -0.5]), SQPOptions())
+    run.y = np.array([5.0])
+    run.vU = np.array([0.0, 2.0])
+    _, sU_before = run._slacks(run.z)  # 0.7 + relaxation
+    run.z = np.array([0.6, 0.1])  # where the restoration phase left it
+    run._reset_multipliers(*run._slacks(np.array([0.3, -0.5])))
+    np.testing.assert_array_equal(run.y, [0.0])
+    _, sU = run._slacks(run.z)
+    s0 = sU_before[1]
+    assert run.vU[1] == pytest.approx(run.mu / s0 - 2.0 * (sU[1] - s0) / s0) and run.vU[0] == 0.0
+    run.vU = np.array([0.0, 5e3])  # the same step now ends above the threshold: all at 1
+    run._reset_multipliers(*run._slacks(np.array([0.3, -0.5])))
+    np.testing.assert_array_equal(run.vU, [0.0, 1.0])
+
+
+def test_interior_point_restoration_keeps_the_barrier_interior():
+    """The interior point's restoration minimises ½‖c‖² - μ_R Σ ln s (IPOPT's restoration is
+    a barrier method too): from (0.1, 0.19), where the Gauss–Newton step towards the circle
+    would cross z1 ≤ 0.2, the restored point reduces the violation and keeps z1 off its
+    bound (the restoration on the plain box left it at the bound's relaxation, a slack of
+    1e-8 where v = μ/s freezes the variable). The barrier's gradient and Hessian diagonal
+    are checked against central differences of its value."""
     from hybridsmm.trajopt import interior
 
     nlp = _CircleNLP()
-    run = interior.InteriorPointSQP(nlp, np.array([0.3, -0.5]), SQPOptions())
-    run.y = np.array([5.0])
-    run.vU = np.array([0.0, 123.0])
-    run.z = np.array([0.6, 0.1])  # where the restoration phase left it
-    run._reset_multipliers()
-    np.testing.assert_array_equal(run.y, [0.0])
+    run = interior.InteriorPointSQP(nlp, np.array([0.1, 0.19]), SQPOptions())
+    _, Je, _, c, f = run._start()
+    theta0 = float(np.abs(c).sum())
+    run._enter_restoration(c)
+    assert run.mu_restoration == pytest.approx(max(run.mu, abs(c[0])))
+    grad, diag, value = run._restoration_barrier(run.z)
+    h = 1e-6
+    for i in range(2):
+        e = np.eye(2)[i] * h
+        vp, vm = run._restoration_barrier(run.z + e)[2], run._restoration_barrier(run.z - e)[2]
+        assert grad[i] == pytest.approx((vp - vm) / (2 * h), rel=1e-6, abs=1e-9)
+        gp, gm = run._restoration_barrier(run.z + e)[0], run._restoration_barrier(run.z - e)[0]
+        assert diag[i] == pytest.approx((gp[i] - gm[i]) / (2 * h), rel=1e-5, abs=1e-9)
+    assert run._restoration(c, Je, run._phi(run.z, f), 1.0, "line search") is None
+    theta = float(np.abs(nlp.constraints(run.z)).sum())
+    assert theta <= 0.9 * theta0
     _, sU = run._slacks(run.z)
-    assert run.vU[1] * sU[1] == pytest.approx(run.mu) and run.vU[0] == 0.0
-    assert sU[1] == pytest.approx(0.1 + interior.BOUND_RELAX_FACTOR)
+    assert sU[1] > 1e-3
+
+
+def test_interior_point_restoration_reports_infeasible_with_evidence():
+    """Past the restoration's barrier (μ_R decreased to μ_min) a stationary point of ψ on
+    the bounds is INFEASIBLE: the double integrator cannot travel 10 m in 1 s with |u| ≤ 0.1,
+    and the interior point alone (no active-set fallback) says so."""
+    model = LinearModel([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]])
+    p = TrajectoryProblem(
+        model, x0=[0.0, 0.0], xg=[10.0, 0.0], horizon=1.0, num_knots=11, u_lower=-0.1, u_upper=0.1
+    )
+    res = solve_trajectory(p, method="hermite_simpson", options=SQPOptions(bounds="interior_point"))
+    assert res.status is SQPStatus.INFEASIBLE, res.message
+    assert res.max_defect() > 0.5

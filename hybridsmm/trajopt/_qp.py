@@ -371,16 +371,31 @@ class SubproblemQP:
         with slacks on the rows ``E`` (:math:`J_E d - s = -c_E`); feasible for any ``c``."""
         return self._solve_relaxed(self._hv, np.r_[g, np.zeros(self._src.size)], c, z, rho)
 
-    def solve_restoration(self, c: np.ndarray, z: np.ndarray, zeta: float) -> QPStep:
+    def solve_restoration(
+        self,
+        c: np.ndarray,
+        z: np.ndarray,
+        zeta: float,
+        box: tuple[np.ndarray, np.ndarray] | None = None,
+        barrier: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> QPStep:
         r"""Solve the restoration QP (module docstring) at ``z`` with proximal weight
-        :math:`\zeta > 0`; ``QPStep.y`` are the multipliers of :math:`J d - s = -c`."""
+        :math:`\zeta > 0`; ``QPStep.y`` are the multipliers of :math:`J d - s = -c`.
+        ``box``: the bounds ``(lower, upper)`` (each ``(n,)``) the restored point must keep,
+        the NLP's by default. ``barrier``: ``(gradient, diagonal)``, each ``(n,)``, of a
+        barrier term added to the objective (an interior-point method's restoration)."""
         hv = np.zeros_like(self._hv)
         hv[-self.nl :] = zeta  # the diagonal entries come last in the Hessian pattern
-        return self._solve_relaxed(hv, np.zeros(self.nl), c, z, 1.0)
+        g = np.zeros(self.nl)
+        if barrier is not None:
+            start = hv.size - self.nl  # the originals' diagonal, then their copies'
+            hv[start : start + self.n] += barrier[1]
+            g[: self.n] = barrier[0]
+        return self._solve_relaxed(hv, g, c, z, 1.0, box)
 
-    def _solve_relaxed(self, hv, g, c, z, slack_weight: float) -> QPStep:
+    def _solve_relaxed(self, hv, g, c, z, slack_weight: float, box=None) -> QPStep:
         self._set_budget(None)
-        lo, hi = self._box(z)
+        lo, hi = self._box(z, box)
         me = self.me
         H = self._H[True].matrix(np.r_[hv, np.full(me, slack_weight)])
         A = self._A[True].matrix(np.r_[self._av, -np.ones(me)])
@@ -392,9 +407,10 @@ class SubproblemQP:
         cap = self.options.qp_max_iterations
         self._max_iter = min(cap, max_iterations or cap)
 
-    def _box(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        nlp = self._nlp
-        return nlp.lower[self.bounded] - z[self.bounded], nlp.upper[self.bounded] - z[self.bounded]
+    def _box(self, z: np.ndarray, box=None) -> tuple[np.ndarray, np.ndarray]:
+        lower, upper = (self._nlp.lower, self._nlp.upper) if box is None else box
+        b = self.bounded
+        return lower[b] - z[b], upper[b] - z[b]
 
     def resolve(self, rhs: np.ndarray) -> QPStep:
         """Re-solve the last QP with a new right-hand side ``J d = rhs`` (SOC)."""

@@ -29,6 +29,24 @@ trial points on the pair :math:`(\theta, \varphi_\mu)`, the inertia correction k
 :math:`W + \Sigma` positive definite on the null space of :math:`J`, and the restoration
 phase of :mod:`hybridsmm.trajopt.sqp` takes over when no step length is acceptable.
 
+The restoration is a barrier method too, as IPOPT's (W&B §3.3): its Levenberg–Marquardt
+steps minimise :math:`\tfrac12\|c\|^2 - \mu_R \sum_i \ln s_i` (the slacks :math:`s` to the
+relaxed bounds; the primal barrier Hessian :math:`\mu_R / s^2` in its QP; each step within
+the fraction-to-the-boundary rule), with IPOPT's :math:`\mu_R = \max(\mu, \|c\|_\infty)` at
+its start. (IPOPT weighs the violation as :math:`\rho \|c\|_1`, :math:`\rho = 1000`; against
+our :math:`\tfrac12\|c\|^2` the barrier holds points further from their bounds while
+:math:`\|c\|` is large.) When the restoration stalls, :math:`\mu_R` decreases by the rule of
+eq. (7) down to :math:`\mu_{\min}`; only there is a stall evidence of infeasibility: the
+projected gradient of :math:`\psi` vanishes, or the barrier problem's stationarity
+:math:`J^\top c - \mu_R/s_L + \mu_R/s_U \approx 0` holds with complementarity
+:math:`\mu_R`. Back from restoration the multipliers restart by IPOPT's rules
+(``_reset_multipliers``). Without the barrier and those rules a restored point sat on a
+bound, at the relaxation's slack (2e-6 for :math:`|u| \le 200`), with :math:`v = \mu/s`
+freezing it: the double cart-pole's RK4 swing-up from a perturbed start
+(``bench_trajopt_suite.py``, ``perturb0``) ended INFEASIBLE after 815 iterations where IPOPT
+converges; now it converges, to the optimum IPOPT reaches with the same multiplier
+initialisation.
+
 The objective is scaled by :math:`\sigma_f = \min(1, g_{\max} / \|\nabla f(z_0)\|_\infty)`
 (IPOPT's gradient-based scaling, ``nlp_scaling_max_gradient`` = 100), so that :math:`\mu`
 and the tolerances mean the same on a cost of 1e5 as on one of 1; results (objective,
@@ -78,6 +96,9 @@ SCALING_MAX_GRADIENT = 100.0
 #: a step with max_i |d_i| / (1 + |z_i|) below this multiple of the machine epsilon is
 #: "tiny" and taken in full without a line search (W&B §3.9)
 TINY_STEP_FACTOR = 10.0
+#: bound multipliers above this after restoration all restart at 1
+#: (``bound_mult_reset_threshold``)
+BOUND_MULT_RESET_THRESHOLD = 1000.0
 #: consecutive multiplier-only iterations (a failed line search at a feasible point)
 #: without a decrease of the optimality error before the run stops
 MULTIPLIER_STALL_LIMIT = 2
@@ -254,7 +275,7 @@ class InteriorPointSQP(SQPBase):
                     if outcome is not None:
                         status, message = outcome
                         break
-                    self._reset_multipliers()
+                    self._reset_multipliers(sL, sU)
                 else:
                     z_new, used, alpha, kind, phi_t, theta_t = found
                     self._record(
@@ -277,19 +298,82 @@ class InteriorPointSQP(SQPBase):
         self.mu = max(mu_min, min(MU_LINEAR_DECREASE * self.mu, self.mu**MU_SUPERLINEAR_POWER))
         self._reset_filter(self.theta0)
 
+    # -- restoration with a barrier (module docstring): the hooks of SQPBase._restoration
+    def _enter_restoration(self, c: np.ndarray) -> None:
+        cmax = float(np.max(np.abs(c), initial=0.0))
+        self.mu_restoration = max(self.mu, cmax)  # IPOPT's μ_R
+
+    def _restoration_box(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.where(self.has_lo, self.lo, -np.inf), np.where(self.has_hi, self.hi, np.inf)
+
+    def _restoration_barrier(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        mu = self.mu_restoration
+        sL, sU = self._slacks(z)
+        if np.any(sL <= 0.0) or np.any(sU <= 0.0):
+            return np.zeros_like(z), np.zeros_like(z), np.inf
+        grad = np.where(self.has_lo, -mu / sL, 0.0) + np.where(self.has_hi, mu / sU, 0.0)
+        diag = np.where(self.has_lo, mu / sL**2, 0.0) + np.where(self.has_hi, mu / sU**2, 0.0)
+        value = -mu * float(np.log(sL[self.has_lo]).sum() + np.log(sU[self.has_hi]).sum())
+        return grad, diag, value
+
+    def _restoration_step_length(self, d: np.ndarray) -> float:
+        return self._primal_alpha(self.z, d, max(TAU_MIN, 1.0 - self.mu_restoration))
+
+    def _stationarity_of_violation(self, c: np.ndarray, J, box) -> float:
+        """The smaller of the projected gradient of ψ on the bounds (the active set's test,
+        for variables within ``ACTIVE_BOUND_RTOL`` of a bound) and the relative stationarity
+        of the restoration's barrier problem, ‖Jᵀc + ∇B‖∞ / (max|J| ‖c‖∞). With μ_R at its
+        floor μ_min the barrier's multipliers μ_R/s make the latter the first-order
+        condition of ψ on the bounds (complementarity μ_R); it is needed because the
+        barrier keeps a point about μ_R/‖Jᵀc‖ off its bounds, more than the active-bound
+        test accepts."""
+        r = J.T @ c + self._restoration_barrier(self.z)[0]
+        scale = float(np.max(np.abs(J.data), initial=1.0)) * float(np.max(np.abs(c)))
+        barrier = float(np.max(np.abs(r), initial=0.0)) / max(scale, 1e-300)
+        return min(super()._stationarity_of_violation(c, J, box), barrier)
+
+    def _relax_restoration(self) -> bool:
+        if self.mu_restoration <= self.mu_min:
+            return False
+        self.mu_restoration = max(
+            self.mu_min,
+            min(
+                MU_LINEAR_DECREASE * self.mu_restoration, self.mu_restoration**MU_SUPERLINEAR_POWER
+            ),
+        )
+        return True
+
     def _mark_active(self, z: np.ndarray) -> None:  # no active set: the barrier holds bounds
         self.active = np.zeros(0, dtype=np.int64)
 
-    def _reset_multipliers(self) -> None:
-        """After restoration: bound multipliers consistent with the barrier, v = μ / s (the
-        central path), and the equality multipliers zero, since the restoration phase moved
-        z without them. IPOPT does the same with its default ``constr_mult_reset_threshold``
-        = 0 (no least-squares estimate is kept): the Lagrangian's Hessian restarts from the
-        cost's, so the steps after restoration need no inertia correction for the stale
-        curvature of the old multipliers (double cart-pole: shifts of 1e3-6e6 before)."""
-        sL, sU = self._slacks(self.z)
-        self.vL = np.where(self.has_lo, self.mu / sL, 0.0)
-        self.vU = np.where(self.has_hi, self.mu / sU, 0.0)
+    def _reset_multipliers(self, sL: np.ndarray, sU: np.ndarray) -> None:
+        """After restoration, which moved z without multipliers (IPOPT's rules, its
+        ``IpRestoMinC_1Nrm``): the bound multipliers take one primal-dual step (eq. (12)) as
+        if the whole restoration had been one Newton step from the slacks ``sL``, ``sU`` it
+        started at, with their fraction-to-the-boundary rule; if one of them then exceeds
+        ``BOUND_MULT_RESET_THRESHOLD`` all restart at 1. The equality multipliers restart at
+        zero (IPOPT's default ``constr_mult_reset_threshold`` = 0 keeps no least-squares
+        estimate), so the Lagrangian's Hessian restarts from the cost's: the steps after
+        restoration need no inertia correction for the stale curvature of the old
+        multipliers (double cart-pole: shifts of 1e3-6e6 before). The reset to 1 matters
+        where the restoration left a variable next to its bound: the central-path value
+        v = μ/s there (5e4 at the relaxation's slack 2e-6 of |u| ≤ 200) gives Σ = v/s ~ 1e10
+        and freezes it (double cart-pole, RK4, perturbed start: four restorations, then
+        INFEASIBLE after 815 iterations where IPOPT converges)."""
+        nL, nU = self._slacks(self.z)
+        tau = max(TAU_MIN, 1.0 - self.mu)
+        dvL = np.where(self.has_lo, self.mu / sL - self.vL - self.vL / sL * (nL - sL), 0.0)
+        dvU = np.where(self.has_hi, self.mu / sU - self.vU - self.vU / sU * (nU - sU), 0.0)
+        a = min(
+            self._fraction_to_boundary(self.vL, dvL, self.has_lo, tau),
+            self._fraction_to_boundary(self.vU, dvU, self.has_hi, tau),
+        )
+        self.vL, self.vU = self.vL + a * dvL, self.vU + a * dvU
+        if max(np.max(self.vL, initial=0.0), np.max(self.vU, initial=0.0)) > (
+            BOUND_MULT_RESET_THRESHOLD
+        ):
+            self.vL = np.where(self.has_lo, 1.0, 0.0)
+            self.vU = np.where(self.has_hi, 1.0, 0.0)
         self.y = np.zeros_like(self.y)
         self.previous = None
 

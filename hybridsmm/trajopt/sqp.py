@@ -32,7 +32,9 @@ predicted decrease of :math:`\psi`), until
 :math:`\theta \le \kappa_R \theta_R` and the point is acceptable to the filter. Only when the
 restoration stalls *and* the projected gradient of :math:`\psi` vanishes relative to its size
 (a stationary point of the constraint violation with :math:`\|c\|_\infty` above tolerance) is
-the status ``INFEASIBLE``.
+the status ``INFEASIBLE``. The interior point's restoration adds the barrier
+:math:`-\mu_R \sum \ln s` to :math:`\psi` (its hooks ``_restoration_barrier`` and
+``_relax_restoration``), so that restored points stay inside the bounds.
 
 Statuses (:class:`~hybridsmm.trajopt.SQPStatus`): ``CONVERGED``; ``MAX_ITERATIONS`` (SQP and
 restoration iterations together); ``INFEASIBLE`` (above); ``LINE_SEARCH_FAILURE``
@@ -471,10 +473,32 @@ class SQPBase:
         return None
 
     # -- restoration -------------------------------------------------------------------
-    def _stationarity_of_violation(self, c: np.ndarray, J) -> float:
-        """Relative projected gradient of ψ = ½‖c‖² on the box (0 at a stationary point)."""
+    # hooks of the restoration phase; the interior point adds a barrier term
+    def _restoration_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds ``(lower, upper)`` the restoration phase keeps: the NLP's."""
+        return self.nlp.lower, self.nlp.upper
+
+    def _enter_restoration(self, c: np.ndarray) -> None:
+        """Called once as the restoration phase starts, with the violation ``c``."""
+
+    def _restoration_barrier(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """``(gradient, diagonal Hessian, value)`` of a barrier term the restoration adds to
+        ψ at ``z``; none here (the QP's box holds the bounds)."""
+        return None
+
+    def _restoration_step_length(self, d: np.ndarray) -> float:
+        """The share of a restoration step ``d`` that is tried: all of it here."""
+        return 1.0
+
+    def _relax_restoration(self) -> bool:
+        """Weaken the restoration's barrier when its subproblem is solved; ``False`` when
+        there is nothing to weaken (the stall is then evidence about ψ itself)."""
+        return False
+
+    def _stationarity_of_violation(self, c: np.ndarray, J, box) -> float:
+        """Relative projected gradient of ψ = ½‖c‖² on ``box`` (0 at a stationary point)."""
         r = J.T @ c
-        lo, hi = self.nlp.lower, self.nlp.upper
+        lo, hi = box
         with np.errstate(invalid="ignore"):
             at_lo = np.isfinite(lo) & (self.z - lo <= ACTIVE_BOUND_RTOL * (1 + np.abs(lo)))
             at_hi = np.isfinite(hi) & (hi - self.z <= ACTIVE_BOUND_RTOL * (1 + np.abs(hi)))
@@ -493,14 +517,21 @@ class SQPBase:
             J = qp.assemble(self.z, Je, None)
         zeta = float(np.clip(ZETA_FACTOR * np.linalg.norm(c), ZETA_MIN, ZETA_MAX))
         psis: list[float] = []
+        self._enter_restoration(c)
         while len(self.history) < opts.max_iterations:
+            box = self._restoration_box()
+            barrier = self._restoration_barrier(self.z)
             psi = 0.5 * float(c @ c)
+            merit = psi + (barrier[2] if barrier is not None else 0.0)
             psis.append(psi)
             if (
                 len(psis) > RESTORATION_WINDOW
                 and psi >= (1 - RESTORATION_SLOW_DECREASE) * (psis[-1 - RESTORATION_WINDOW])
             ):
-                chi = self._stationarity_of_violation(c, J)
+                if self._relax_restoration():
+                    psis.clear()
+                    continue
+                chi = self._stationarity_of_violation(c, J, box)
                 primal = float(np.max(np.abs(c)))
                 if chi <= RESTORATION_SLOW_STATIONARITY and primal > opts.feasibility_tolerance:
                     return SQPStatus.INFEASIBLE, (
@@ -512,7 +543,7 @@ class SQPBase:
             accepted = None
             while zeta <= ZETA_MAX:  # Levenberg–Marquardt: raise ζ until the step is accepted
                 with clock.phase("qp"):
-                    step = qp.solve_restoration(c, self.z, zeta)
+                    step = qp.solve_restoration(c, self.z, zeta, box, barrier and barrier[:2])
                 if not step.ok:  # a stiffer proximal term conditions the QP better
                     zeta *= LM_REJECT_INCREASE
                     if zeta > ZETA_MAX:
@@ -521,13 +552,20 @@ class SQPBase:
                             f"{reason})"
                         )
                     continue
-                r_lin = c + J @ step.d
+                # Levenberg–Marquardt ratio test on the merit ψ (+ the barrier term, if any)
+                d = self._restoration_step_length(step.d) * step.d
+                r_lin = c + J @ d
                 pred = psi - 0.5 * float(r_lin @ r_lin)
+                if barrier is not None:  # the barrier's quadratic model
+                    pred -= float(barrier[0] @ d) + 0.5 * float(d @ (barrier[1] * d))
                 if pred <= RESTORATION_STALL * psi:
                     break
-                z_t = np.clip(self.z + step.d, nlp.lower, nlp.upper)
+                z_t = np.clip(self.z + d, *box)
                 f_t, c_t, theta_t = self._trial(z_t)
-                ratio = (psi - 0.5 * float(c_t @ c_t)) / pred if np.isfinite(theta_t) else -1.0
+                merit_t = 0.5 * float(c_t @ c_t)
+                if barrier is not None:
+                    merit_t += self._restoration_barrier(z_t)[2]
+                ratio = (merit - merit_t) / pred if np.isfinite(merit_t) else -1.0
                 if ratio >= opts.armijo:
                     accepted = (z_t, f_t, c_t, theta_t)
                     if ratio > LM_GOOD_RATIO:
@@ -538,7 +576,10 @@ class SQPBase:
                 zeta *= LM_REJECT_INCREASE
             alpha = 1.0
             if accepted is None:
-                chi = self._stationarity_of_violation(c, J)
+                if self._relax_restoration():
+                    psis.clear()
+                    continue
+                chi = self._stationarity_of_violation(c, J, box)
                 primal = float(np.max(np.abs(c)))
                 if chi <= INFEASIBILITY_STATIONARITY and primal > opts.feasibility_tolerance:
                     return SQPStatus.INFEASIBLE, (
