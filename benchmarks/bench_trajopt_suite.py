@@ -21,9 +21,10 @@ problem is solved its objective and constraints against the library's NLP, at ra
 
 Per case it prints status, objective, iterations and wall time of both solvers and a plan
 check: each segment of each plan is re-integrated with the plan's input (piecewise linear
-for Hermite–Simpson, zero-order hold for RK4) by 20 RK4 substeps of the true model, and the
-largest state error at the segment ends is reported; a converged plan whose error exceeds
-``SPURIOUS_ERROR`` (or 100x IPOPT's) is flagged ``SPURIOUS``. The last line reads
+for Hermite–Simpson, zero-order hold for RK4) by 20 RK4 substeps of the true model
+(``TrajectoryTranscription.integration_errors``), and the largest state error at the segment
+ends is reported; a converged plan whose error exceeds ``SPURIOUS_ERROR`` (or
+``SPURIOUS_RATIO`` times IPOPT's) is flagged ``SPURIOUS``. The last line reads
 
 ``converged ours A/N, ipopt B/N, same optimum C, median time ratio R (per iteration P)``
 
@@ -68,8 +69,6 @@ SAME_OPTIMUM_RTOL = 1e-5
 SPURIOUS_ERROR = 0.5
 #: ... or this multiple of the error of IPOPT's converged plan of the same problem
 SPURIOUS_RATIO = 10.0
-#: RK4 substeps per segment for the re-integration check
-SUBSTEPS = 20
 #: iteration budget of both solvers (the same for both: IPOPT needs up to ~500 iterations on
 #: some of these problems, and so do we)
 MAX_ITERATIONS = 1000
@@ -235,33 +234,6 @@ def make_problem(system, case: dict) -> TrajectoryProblem:
     return problem
 
 
-def reintegration_error(problem: TrajectoryProblem, method: str, x, u) -> float:
-    """Largest state error at segment ends when each segment is re-integrated finely."""
-    h = problem.dt / SUBSTEPS
-    model = problem.model
-    x = np.asarray(x)
-    u = np.asarray(u)
-    K = problem.num_segments
-    u0 = torch.tensor(u[:K])
-    u1 = torch.tensor(u[1 : K + 1]) if method == "hermite_simpson" else u0
-
-    def f(xs, s):  # s in [0, 1] along the segment
-        return model.state_derivative(xs, u0 + s * (u1 - u0))
-
-    xs = torch.tensor(x[:-1])
-    with torch.no_grad():
-        for i in range(SUBSTEPS):
-            s0, s1 = i / SUBSTEPS, (i + 1) / SUBSTEPS
-            sm = 0.5 * (s0 + s1)
-            k1 = f(xs, s0)
-            k2 = f(xs + 0.5 * h * k1, sm)
-            k3 = f(xs + 0.5 * h * k2, sm)
-            k4 = f(xs + h * k3, s1)
-            xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    err = np.abs(xs.numpy() - x[1:])
-    return float(np.max(err)) if np.all(np.isfinite(err)) else float("inf")
-
-
 def run_ours(nlp, z0, max_iterations: int = MAX_ITERATIONS) -> dict:
     t = time.perf_counter()
     res = solve_nlp(nlp, z0, SQPOptions(max_iterations=max_iterations))
@@ -403,7 +375,7 @@ def main(argv: list[str] | None = None) -> dict:
                     r = rec.get(who)
                     if r is not None and "z" in r:
                         x, u = nlp.unpack(r.pop("z"))
-                        r["plan_error"] = reintegration_error(problem, method, x, u)
+                        r["plan_error"] = float(np.max(nlp.integration_errors(x, u)))
                 annotate(rec)
                 records.append(rec)
                 if args.records is not None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 
@@ -837,3 +838,39 @@ def test_interior_point_restoration_reports_infeasible_with_evidence():
     res = solve_trajectory(p, method="hermite_simpson", options=SQPOptions(bounds="interior_point"))
     assert res.status is SQPStatus.INFEASIBLE, res.message
     assert res.max_defect() > 0.5
+
+
+# -- plan quality: re-integration of the plan's inputs --------------------------------------
+@pytest.mark.parametrize("method", ["hermite_simpson", "rk4_shooting"])
+def test_integration_errors_are_exact_on_the_double_integrator(method):
+    """On the double integrator the state is a polynomial of degree ≤ 3 in time under a
+    piecewise-linear input (degree ≤ 2 under a held one): Hermite–Simpson and one RK4 step
+    are exact, so a converged plan re-integrates to round-off; moving one knot by 0.1 shows
+    on exactly the two segments it bounds."""
+    model = LinearModel([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]])
+    p = TrajectoryProblem(model, x0=[0.0, 0.0], xg=[1.0, 0.0], horizon=1.0, num_knots=11)
+    res = solve_trajectory(p, method=method)
+    assert res.success, res.message
+    errors = res.integration_errors()
+    assert errors.shape == (10,) and np.max(errors) <= 1e-10
+    x = res.x.copy()
+    x[3, 0] += 0.1
+    moved = res.transcription.integration_errors(x, res.u, substeps=7)
+    np.testing.assert_allclose(moved[[2, 3]], 0.1, atol=1e-10)
+    assert np.max(np.delete(moved, [2, 3])) <= 1e-10
+
+
+def test_integration_errors_of_the_cartpole_swingup_converge(swingup):
+    """On the nonlinear cart-pole the errors are Hermite–Simpson's discretisation error
+    (small for a real plan) and independent of the check's own step once it is fine:
+    20 and 40 RK4 substeps agree to 1e-6, while 1 substep differs."""
+    e20 = swingup.integration_errors()
+    e40 = swingup.integration_errors(substeps=40)
+    assert 1e-6 < np.max(e20) < 0.05
+    np.testing.assert_allclose(e20, e40, atol=1e-6)
+    assert np.max(np.abs(swingup.integration_errors(substeps=1) - e40)) > 1e-5
+    with pytest.raises(InvalidValueError, match="substeps"):
+        swingup.integration_errors(substeps=0)
+    bare = dataclasses.replace(swingup, transcription=None)
+    with pytest.raises(InvalidValueError, match="no transcription"):
+        bare.integration_errors()

@@ -9,11 +9,16 @@ from typing import Any
 
 import numpy as np
 
-from ..exceptions import SolverError
+from ..exceptions import InvalidValueError, SolverError
 from .driver import solve_nlp
 from .nlp import IterationRecord, SQPOptions, SQPResult, SQPStatus, SQPTimings, parse_enum
 from .problem import TrajectoryProblem
-from .transcription import HermiteSimpson, RK4Shooting, TrajectoryTranscription
+from .transcription import (
+    INTEGRATION_CHECK_SUBSTEPS,
+    HermiteSimpson,
+    RK4Shooting,
+    TrajectoryTranscription,
+)
 
 __all__ = ["TranscriptionMethod", "TrajectorySolution", "make_transcription", "solve_trajectory"]
 
@@ -51,12 +56,31 @@ class TrajectorySolution:
         u: ``(N_u, nu)`` inputs (``N_u = N`` for Hermite–Simpson, ``N - 1`` for RK4 shooting).
         method: the transcription's name (``"hermite_simpson"`` or ``"rk4_shooting"``).
         sqp: the :class:`SQPResult` of the transcribed NLP.
+        transcription: the NLP the plan was read from (for :meth:`integration_errors`).
     """
 
     x: np.ndarray
     u: np.ndarray
     method: str
     sqp: SQPResult
+    transcription: TrajectoryTranscription | None = dataclasses.field(
+        default=None, repr=False, compare=False
+    )
+
+    def integration_errors(self, substeps: int = INTEGRATION_CHECK_SUBSTEPS) -> np.ndarray:
+        """``(N - 1,)`` per-segment distance between the plan and the model's motion under
+        the plan's inputs (:meth:`TrajectoryTranscription.integration_errors`): a converged
+        plan with errors far above the transcription's discretisation error is spurious.
+
+        Raises:
+            InvalidValueError: the solution carries no transcription.
+        """
+        if self.transcription is None:
+            raise InvalidValueError(
+                "this TrajectorySolution has no transcription; call "
+                "make_transcription(problem, method).integration_errors(x, u)"
+            )
+        return self.transcription.integration_errors(self.x, self.u, substeps)
 
     @property
     def status(self) -> SQPStatus:
@@ -157,7 +181,7 @@ def solve_trajectory(
         warm = (initial_guess.multipliers, initial_guess.bound_multipliers)
     sqp = solve_nlp(nlp, _initial_z(nlp, initial_guess), opts, multipliers=warm)
     x, u = nlp.unpack(sqp.z)
-    result = TrajectorySolution(x=x, u=u, method=nlp.name, sqp=sqp)
+    result = TrajectorySolution(x=x, u=u, method=nlp.name, sqp=sqp, transcription=nlp)
     if raise_later and not result.success:
         raise SolverError(
             f"trajectory optimisation ({nlp.name}) failed with status {result.status.value} "

@@ -48,6 +48,9 @@ __all__ = ["TrajectoryTranscription", "HermiteSimpson", "RK4Shooting"]
 
 logger = logging.getLogger(__name__)
 
+#: RK4 steps per segment of :meth:`TrajectoryTranscription.integration_errors`
+INTEGRATION_CHECK_SUBSTEPS = 20
+
 #: models whose finite-difference Hessian fallback was already logged (logged once per model)
 _FALLBACK_LOGGED: weakref.WeakSet = weakref.WeakSet()
 
@@ -91,6 +94,8 @@ class TrajectoryTranscription(StructuredNLP):
 
     #: whether the last knot carries an input (``N_u = N``) or not (``N_u = N - 1``)
     inputs_at_last_knot: bool = True
+    #: whether the input is held at u_k over segment k (else linear from u_k to u_{k+1})
+    input_hold: bool = False
     name: str = ""
 
     def __init__(self, problem: TrajectoryProblem) -> None:
@@ -146,6 +151,55 @@ class TrajectoryTranscription(StructuredNLP):
     def initial_guess(self) -> np.ndarray:
         """The straight-line guess of :meth:`TrajectoryProblem.straight_line_guess` as ``z``."""
         return self.pack(*self.problem.straight_line_guess(self.num_inputs))
+
+    def integration_errors(
+        self, x: np.ndarray, u: np.ndarray, substeps: int = INTEGRATION_CHECK_SUBSTEPS
+    ) -> np.ndarray:
+        r"""How far a plan is from the model's own motion: for each segment :math:`k`,
+        :math:`\|\Phi_k(x_k) - x_{k+1}\|_\infty`, where :math:`\Phi_k` integrates the
+        model's continuous dynamics over the segment with ``substeps`` classic RK4 steps and
+        the transcription's input (linear from :math:`u_k` to :math:`u_{k+1}` for
+        Hermite–Simpson, held at :math:`u_k` for RK4 shooting).
+
+        A converged plan has zero defects, but its defects are the transcription's
+        discretisation of the dynamics: these errors are that discretisation's error (about
+        1e-3 to 3e-2 per segment on the swing-ups at dt = 0.05 s), and a plan whose errors
+        are far larger exploits it (a "spurious" plan, which open-loop execution or a
+        tracking controller will not reproduce).
+
+        Args:
+            x: ``(N, nx)`` states at the knots.
+            u: ``(N_u, nu)`` inputs.
+            substeps: RK4 steps per segment (positive integer).
+
+        Returns:
+            ``(N - 1,)`` errors (state units; ``inf`` where the integration overflows).
+
+        Raises:
+            ShapeError: ``x`` or ``u`` of the wrong shape.
+            InvalidValueError: ``substeps`` not a positive integer.
+        """
+        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
+            raise InvalidValueError(f"substeps must be a positive integer, got {substeps!r}")
+        x, u = self.unpack(self.pack(x, u))  # checks the shapes
+        model = self.problem.model
+        dtype = getattr(model, "dtype", torch.float64)
+        K = self.problem.num_segments
+        u0 = torch.as_tensor(u[:K], dtype=dtype)
+        u1 = u0 if self.input_hold else torch.as_tensor(u[1 : K + 1], dtype=dtype)
+        h = self.h / int(substeps)
+        xs = torch.as_tensor(x[:-1], dtype=dtype)
+        with torch.no_grad():
+            for i in range(int(substeps)):
+                t0 = i * h
+                xs = rk4_step(
+                    lambda y, t: model.state_derivative(y, u0 + (t / self.h) * (u1 - u0)),
+                    xs,
+                    h,
+                    t0,
+                )
+        err = np.max(np.abs(xs.numpy().astype(np.float64) - x[1:]), axis=1)
+        return np.where(np.isfinite(err), err, np.inf)
 
     # -- cost ------------------------------------------------------------------------------
     def _build_cost(self) -> None:
@@ -380,6 +434,7 @@ class RK4Shooting(TrajectoryTranscription):
     """
 
     inputs_at_last_knot = False
+    input_hold = True
     name = "rk4_shooting"
 
     def __init__(
