@@ -874,3 +874,30 @@ def test_integration_errors_of_the_cartpole_swingup_converge(swingup):
     bare = dataclasses.replace(swingup, transcription=None)
     with pytest.raises(InvalidValueError, match="no transcription"):
         bare.integration_errors()
+
+
+def test_integration_errors_reject_bad_plans_and_mark_overflow(swingup):
+    """Exact shapes (no row of u cut or repeated, unlike ``pack``'s warm-start leniency), a
+    finite plan and a positive integer ``substeps``, each with the library's error; a finite
+    plan whose integration overflows gives ``inf`` on that segment only."""
+    nlp = swingup.transcription
+    x, u = swingup.x, swingup.u
+    for bad_u in (u[:-1], np.vstack([u, [[1e3]]]), u.reshape(17, 3)):
+        with pytest.raises(ShapeError, match="u must have shape"):
+            nlp.integration_errors(x, bad_u)
+    with pytest.raises(ShapeError, match="x must have shape"):
+        nlp.integration_errors(x[:-1], u)
+    u_nan = u.copy()
+    u_nan[10] = np.nan
+    with pytest.raises(NonFiniteError, match="plan's u"):
+        nlp.integration_errors(x, u_nan)
+    for bad in (0, -1, 2.5, 2.0, True, "5", "a", None, float("nan"), float("inf")):
+        with pytest.raises(InvalidValueError, match="positive integer"):
+            nlp.integration_errors(x, u, substeps=bad)
+    u_big = u.copy()
+    u_big[10] = 1e200  # segments 9 and 10 see it (linear input between knots)
+    errors = nlp.integration_errors(x, u_big)
+    assert np.all(np.isinf(errors[[9, 10]]))
+    np.testing.assert_allclose(
+        np.delete(errors, [9, 10]), np.delete(nlp.integration_errors(x, u), [9, 10])
+    )

@@ -30,8 +30,8 @@ trial points on the pair :math:`(\theta, \varphi_\mu)`, the inertia correction k
 phase of :mod:`hybridsmm.trajopt.sqp` takes over when no step length is acceptable.
 
 The restoration is a barrier method too, as IPOPT's (W&B §3.3): its Levenberg–Marquardt
-steps minimise :math:`\tfrac12\|c\|^2 - \mu_R \sum_i \ln s_i` (the slacks :math:`s` to the
-relaxed bounds; the primal barrier Hessian :math:`\mu_R / s^2` in its QP; each step within
+steps minimise :math:`\psi - \mu_R \sum_i \ln s_i`, :math:`\psi = \tfrac12\|c\|^2` (the
+slacks :math:`s` to the relaxed bounds; the primal barrier Hessian :math:`\mu_R / s^2` in its QP; each step within
 the fraction-to-the-boundary rule), with IPOPT's :math:`\mu_R = \max(\mu, \|c\|_\infty)` at
 its start. (IPOPT weighs the violation as :math:`\rho \|c\|_1`, :math:`\rho = 1000`; against
 our :math:`\tfrac12\|c\|^2` the barrier holds points further from their bounds while
@@ -43,7 +43,7 @@ projected gradient of :math:`\psi` vanishes, or the barrier problem's stationari
 (``_reset_multipliers``). Without the barrier and those rules a restored point sat on a
 bound, at the relaxation's slack (2e-6 for :math:`|u| \le 200`), with :math:`v = \mu/s`
 freezing it: the double cart-pole's RK4 swing-up from a perturbed start
-(``bench_trajopt_suite.py``, ``perturb0``) ended INFEASIBLE after 815 iterations where IPOPT
+(``bench_trajopt_suite.py``, ``perturb0``) ended INFEASIBLE after 789 iterations where IPOPT
 converges; now it converges, to the optimum IPOPT reaches with the same multiplier
 initialisation.
 
@@ -359,7 +359,7 @@ class InteriorPointSQP(SQPBase):
         where the restoration left a variable next to its bound: the central-path value
         v = μ/s there (5e4 at the relaxation's slack 2e-6 of |u| ≤ 200) gives Σ = v/s ~ 1e10
         and freezes it (double cart-pole, RK4, perturbed start: four restorations, then
-        INFEASIBLE after 815 iterations where IPOPT converges)."""
+        INFEASIBLE after 789 iterations where IPOPT converges)."""
         nL, nU = self._slacks(self.z)
         tau = max(TAU_MIN, 1.0 - self.mu)
         dvL = np.where(self.has_lo, self.mu / sL - self.vL - self.vL / sL * (nL - sL), 0.0)

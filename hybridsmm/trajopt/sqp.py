@@ -515,7 +515,11 @@ class SQPBase:
         self.previous = None  # no BFGS update across restoration steps
         with clock.phase("hessian"):
             J = qp.assemble(self.z, Je, None)
-        zeta = float(np.clip(ZETA_FACTOR * np.linalg.norm(c), ZETA_MIN, ZETA_MAX))
+
+        def initial_zeta(c):
+            return float(np.clip(ZETA_FACTOR * np.linalg.norm(c), ZETA_MIN, ZETA_MAX))
+
+        zeta = initial_zeta(c)
         psis: list[float] = []
         self._enter_restoration(c)
         while len(self.history) < opts.max_iterations:
@@ -543,7 +547,9 @@ class SQPBase:
             accepted = None
             while zeta <= ZETA_MAX:  # Levenberg–Marquardt: raise ζ until the step is accepted
                 with clock.phase("qp"):
-                    step = qp.solve_restoration(c, self.z, zeta, box, barrier and barrier[:2])
+                    step = qp.solve_restoration(
+                        c, self.z, zeta, box, None if barrier is None else barrier[:2]
+                    )
                 if not step.ok:  # a stiffer proximal term conditions the QP better
                     zeta *= LM_REJECT_INCREASE
                     if zeta > ZETA_MAX:
@@ -576,8 +582,9 @@ class SQPBase:
                 zeta *= LM_REJECT_INCREASE
             alpha = 1.0
             if accepted is None:
-                if self._relax_restoration():
+                if self._relax_restoration():  # a new barrier problem: ζ starts afresh
                     psis.clear()
+                    zeta = initial_zeta(c)
                     continue
                 chi = self._stationarity_of_violation(c, J, box)
                 primal = float(np.max(np.abs(c)))

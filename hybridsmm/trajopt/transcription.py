@@ -51,6 +51,14 @@ logger = logging.getLogger(__name__)
 #: RK4 steps per segment of :meth:`TrajectoryTranscription.integration_errors`
 INTEGRATION_CHECK_SUBSTEPS = 20
 
+
+def _positive_int(value, name: str) -> int:
+    """``value`` as an int if it is a positive integer (not a bool), else InvalidValueError."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InvalidValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
 #: models whose finite-difference Hessian fallback was already logged (logged once per model)
 _FALLBACK_LOGGED: weakref.WeakSet = weakref.WeakSet()
 
@@ -155,50 +163,60 @@ class TrajectoryTranscription(StructuredNLP):
     def integration_errors(
         self, x: np.ndarray, u: np.ndarray, substeps: int = INTEGRATION_CHECK_SUBSTEPS
     ) -> np.ndarray:
-        r"""How far a plan is from the model's own motion: for each segment :math:`k`,
-        :math:`\|\Phi_k(x_k) - x_{k+1}\|_\infty`, where :math:`\Phi_k` integrates the
-        model's continuous dynamics over the segment with ``substeps`` classic RK4 steps and
-        the transcription's input (linear from :math:`u_k` to :math:`u_{k+1}` for
-        Hermite–Simpson, held at :math:`u_k` for RK4 shooting).
+        r"""How far a plan is from the model's own motion, segment by segment:
+        :math:`e_k = \|\Phi_k(x_k) - x_{k+1}\|_\infty`, where :math:`\Phi_k` integrates the
+        model's continuous dynamics over segment :math:`k` from the plan's own :math:`x_k`
+        (each segment restarts there: the errors are local) with ``substeps`` classic RK4
+        steps and the transcription's input: linear from :math:`u_k` to :math:`u_{k+1}` for
+        Hermite–Simpson, held at :math:`u_k` for RK4 shooting.
 
-        A converged plan has zero defects, but its defects are the transcription's
-        discretisation of the dynamics: these errors are that discretisation's error (about
-        1e-3 to 3e-2 per segment on the swing-ups at dt = 0.05 s), and a plan whose errors
-        are far larger exploits it (a "spurious" plan, which open-loop execution or a
-        tracking controller will not reproduce).
+        The ∞-norm mixes the state's units (m, rad, m/s, rad/s, unweighted); the velocities
+        usually dominate. A converged plan has zero defects, but its defects are the
+        transcription's discretisation of the dynamics, so these errors are that
+        discretisation's error: on the swing-ups at dt = 0.05 s the *largest* segment error
+        of a sound plan is about 1e-3 to 3e-2 (most segments are far smaller). A plan whose
+        largest error is far above that of the same problem at a finer grid (or, as
+        ``benchmarks/bench_trajopt_suite.py`` flags it, above 0.5 or 10x that of IPOPT's
+        plan) exploits the discretisation. Small local errors do not make a plan executable
+        open-loop: on an unstable swing-up they grow along the trajectory, which is what a
+        tracking controller (:mod:`hybridsmm.control.tvlqr`) is for.
 
         Args:
             x: ``(N, nx)`` states at the knots.
-            u: ``(N_u, nu)`` inputs.
-            substeps: RK4 steps per segment (positive integer).
+            u: ``(N_u, nu)`` inputs (``N_u = N`` for Hermite–Simpson, ``N - 1`` for RK4
+                shooting; exactly, no row is cut or repeated here).
+            substeps: RK4 steps per segment (a positive integer).
 
         Returns:
-            ``(N - 1,)`` errors (state units; ``inf`` where the integration overflows).
+            ``(N - 1,)`` errors; ``inf`` for a segment whose integration overflows.
 
         Raises:
-            ShapeError: ``x`` or ``u`` of the wrong shape.
+            ShapeError: ``x`` or ``u`` of another shape.
+            NonFiniteError: ``x`` or ``u`` holds NaN or Inf.
             InvalidValueError: ``substeps`` not a positive integer.
         """
-        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
-            raise InvalidValueError(f"substeps must be a positive integer, got {substeps!r}")
-        x, u = self.unpack(self.pack(x, u))  # checks the shapes
+        substeps = _positive_int(substeps, "substeps")
+        x = np.asarray(x, dtype=np.float64)
+        u = np.asarray(u, dtype=np.float64)
+        for name, value, shape in (("x", x, self.x_index.shape), ("u", u, self.u_index.shape)):
+            if value.shape != shape:
+                raise ShapeError(
+                    f"{name} must have shape {shape} for this {self.name or 'transcription'}, "
+                    f"got {value.shape}"
+                )
+            check_finite(value, f"the plan's {name}")
         model = self.problem.model
+        f = getattr(model, "state_derivative_unchecked", model.state_derivative)
         dtype = getattr(model, "dtype", torch.float64)
         K = self.problem.num_segments
         u0 = torch.as_tensor(u[:K], dtype=dtype)
         u1 = u0 if self.input_hold else torch.as_tensor(u[1 : K + 1], dtype=dtype)
-        h = self.h / int(substeps)
+        h = self.h / substeps
         xs = torch.as_tensor(x[:-1], dtype=dtype)
-        with torch.no_grad():
-            for i in range(int(substeps)):
-                t0 = i * h
-                xs = rk4_step(
-                    lambda y, t: model.state_derivative(y, u0 + (t / self.h) * (u1 - u0)),
-                    xs,
-                    h,
-                    t0,
-                )
-        err = np.max(np.abs(xs.numpy().astype(np.float64) - x[1:]), axis=1)
+        with torch.no_grad(), np.errstate(over="ignore", invalid="ignore"):
+            for i in range(substeps):
+                xs = rk4_step(lambda y, t: f(y, u0 + (t / self.h) * (u1 - u0)), xs, h, i * h)
+            err = np.max(np.abs(xs.numpy().astype(np.float64) - x[1:]), axis=1)
         return np.where(np.isfinite(err), err, np.inf)
 
     # -- cost ------------------------------------------------------------------------------
@@ -444,8 +462,7 @@ class RK4Shooting(TrajectoryTranscription):
         substeps: int = 1,
     ) -> None:
         super().__init__(problem)
-        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
-            raise InvalidValueError(f"substeps must be a positive integer, got {substeps!r}")
+        substeps = _positive_int(substeps, "substeps")
         if step is not None and substeps != 1:
             raise InvalidValueError("give substeps to the step you pass, not to RK4Shooting")
         self.substeps = int(substeps)
