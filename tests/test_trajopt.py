@@ -812,11 +812,12 @@ def test_interior_point_restoration_keeps_the_barrier_interior():
     theta0 = float(np.abs(c).sum())
     run._enter_restoration(c)
     assert run.mu_restoration == pytest.approx(max(run.mu, abs(c[0])))
-    grad, diag, value = run._restoration_barrier(run.z)
+    grad, diag = run._restoration_barrier(run.z)
+    value = run._restoration_barrier_value
     h = 1e-6
     for i in range(2):
         e = np.eye(2)[i] * h
-        vp, vm = run._restoration_barrier(run.z + e)[2], run._restoration_barrier(run.z - e)[2]
+        vp, vm = value(run.z + e), value(run.z - e)
         assert grad[i] == pytest.approx((vp - vm) / (2 * h), rel=1e-6, abs=1e-9)
         gp, gm = run._restoration_barrier(run.z + e)[0], run._restoration_barrier(run.z - e)[0]
         assert diag[i] == pytest.approx((gp[i] - gm[i]) / (2 * h), rel=1e-5, abs=1e-9)

@@ -159,13 +159,17 @@ class InteriorPointSQP(SQPBase):
         sU = np.where(self.has_hi, self.hi - z, 1.0)
         return sL, sU
 
-    def _phi(self, z, f) -> float:
-        """Scaled barrier objective φ_μ (inf outside the relaxed bounds)."""
+    def _log_barrier(self, z, mu: float) -> float:
+        """-μ Σ ln s over the bounds (inf outside the relaxed bounds)."""
         sL, sU = self._slacks(z)
         if np.any(sL <= 0.0) or np.any(sU <= 0.0):
             return np.inf
-        barrier = np.log(sL[self.has_lo]).sum() + np.log(sU[self.has_hi]).sum()
-        return self.f_scale * f - self.mu * float(barrier)
+        return -mu * float(np.log(sL[self.has_lo]).sum() + np.log(sU[self.has_hi]).sum())
+
+    def _phi(self, z, f) -> float:
+        """Scaled barrier objective φ_μ (inf outside the relaxed bounds)."""
+        barrier = self._log_barrier(z, self.mu)
+        return np.inf if barrier == np.inf else self.f_scale * f + barrier
 
     def _trial(self, z_t):  # the filter's second coordinate is φ_μ
         c_t = self.nlp.constraints(z_t)
@@ -306,15 +310,15 @@ class InteriorPointSQP(SQPBase):
     def _restoration_box(self) -> tuple[np.ndarray, np.ndarray]:
         return np.where(self.has_lo, self.lo, -np.inf), np.where(self.has_hi, self.hi, np.inf)
 
-    def _restoration_barrier(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    def _restoration_barrier(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         mu = self.mu_restoration
-        sL, sU = self._slacks(z)
-        if np.any(sL <= 0.0) or np.any(sU <= 0.0):
-            return np.zeros_like(z), np.zeros_like(z), np.inf
+        sL, sU = self._slacks(z)  # z is an accepted (interior) point
         grad = np.where(self.has_lo, -mu / sL, 0.0) + np.where(self.has_hi, mu / sU, 0.0)
         diag = np.where(self.has_lo, mu / sL**2, 0.0) + np.where(self.has_hi, mu / sU**2, 0.0)
-        value = -mu * float(np.log(sL[self.has_lo]).sum() + np.log(sU[self.has_hi]).sum())
-        return grad, diag, value
+        return grad, diag
+
+    def _restoration_barrier_value(self, z: np.ndarray) -> float:
+        return self._log_barrier(z, self.mu_restoration)
 
     def _restoration_step_length(self, d: np.ndarray) -> float:
         return self._primal_alpha(self.z, d, max(TAU_MIN, 1.0 - self.mu_restoration))
@@ -361,14 +365,7 @@ class InteriorPointSQP(SQPBase):
         and freezes it (double cart-pole, RK4, perturbed start: four restorations, then
         INFEASIBLE after 789 iterations where IPOPT converges)."""
         nL, nU = self._slacks(self.z)
-        tau = max(TAU_MIN, 1.0 - self.mu)
-        dvL = np.where(self.has_lo, self.mu / sL - self.vL - self.vL / sL * (nL - sL), 0.0)
-        dvU = np.where(self.has_hi, self.mu / sU - self.vU - self.vU / sU * (nU - sU), 0.0)
-        a = min(
-            self._fraction_to_boundary(self.vL, dvL, self.has_lo, tau),
-            self._fraction_to_boundary(self.vU, dvU, self.has_hi, tau),
-        )
-        self.vL, self.vU = self.vL + a * dvL, self.vU + a * dvU
+        self.vL, self.vU = self._dual_step(sL, sU, nL - sL, nU - sU)
         if max(np.max(self.vL, initial=0.0), np.max(self.vU, initial=0.0)) > (
             BOUND_MULT_RESET_THRESHOLD
         ):
@@ -377,17 +374,22 @@ class InteriorPointSQP(SQPBase):
         self.y = np.zeros_like(self.y)
         self.previous = None
 
-    def _bound_multiplier_step(self, z_new, d, sL, sU) -> None:
-        """Bound multipliers along the primal-dual step (W&B eq. (12)) with their own
-        fraction-to-the-boundary step, then the κ_Σ safeguard (eq. (16))."""
+    def _dual_step(self, sL, sU, dsL, dsU) -> tuple[np.ndarray, np.ndarray]:
+        """Bound multipliers after the primal-dual step (W&B eq. (12)) for the slack changes
+        ``dsL``, ``dsU`` from ``sL``, ``sU``, with their own fraction-to-the-boundary step."""
         tau = max(TAU_MIN, 1.0 - self.mu)
-        dvL = np.where(self.has_lo, self.mu / sL - self.vL - self.vL / sL * d, 0.0)
-        dvU = np.where(self.has_hi, self.mu / sU - self.vU + self.vU / sU * d, 0.0)
+        dvL = np.where(self.has_lo, self.mu / sL - self.vL - self.vL / sL * dsL, 0.0)
+        dvU = np.where(self.has_hi, self.mu / sU - self.vU - self.vU / sU * dsU, 0.0)
         a = min(
             self._fraction_to_boundary(self.vL, dvL, self.has_lo, tau),
             self._fraction_to_boundary(self.vU, dvU, self.has_hi, tau),
         )
-        vL, vU = self.vL + a * dvL, self.vU + a * dvU
+        return self.vL + a * dvL, self.vU + a * dvU
+
+    def _bound_multiplier_step(self, z_new, d, sL, sU) -> None:
+        """Bound multipliers along the primal-dual step of ``d`` (:meth:`_dual_step`), then
+        the κ_Σ safeguard (eq. (16))."""
+        vL, vU = self._dual_step(sL, sU, d, -d)
         nL, nU = self._slacks(z_new)
         mu = self.mu
         self.vL = np.where(

@@ -33,8 +33,8 @@ predicted decrease of :math:`\psi`), until
 restoration stalls *and* the projected gradient of :math:`\psi` vanishes relative to its size
 (a stationary point of the constraint violation with :math:`\|c\|_\infty` above tolerance) is
 the status ``INFEASIBLE``. The interior point's restoration adds the barrier
-:math:`-\mu_R \sum \ln s` to :math:`\psi` (its hooks ``_restoration_barrier`` and
-``_relax_restoration``), so that restored points stay inside the bounds.
+:math:`-\mu_R \sum \ln s` to :math:`\psi` (its hooks ``_restoration_barrier``,
+``_restoration_barrier_value`` and ``_relax_restoration``), so that restored points stay inside the bounds.
 
 Statuses (:class:`~hybridsmm.trajopt.SQPStatus`): ``CONVERGED``; ``MAX_ITERATIONS`` (SQP and
 restoration iterations together); ``INFEASIBLE`` (above); ``LINE_SEARCH_FAILURE``
@@ -481,10 +481,14 @@ class SQPBase:
     def _enter_restoration(self, c: np.ndarray) -> None:
         """Called once as the restoration phase starts, with the violation ``c``."""
 
-    def _restoration_barrier(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float] | None:
-        """``(gradient, diagonal Hessian, value)`` of a barrier term the restoration adds to
-        ψ at ``z``; none here (the QP's box holds the bounds)."""
+    def _restoration_barrier(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(gradient, diagonal Hessian)`` at ``z`` of a barrier term the restoration adds to
+        ψ; none here (the QP's box holds the bounds)."""
         return None
+
+    def _restoration_barrier_value(self, z: np.ndarray) -> float:
+        """The value of that barrier term at ``z`` (inf outside its domain); 0 here."""
+        return 0.0
 
     def _restoration_step_length(self, d: np.ndarray) -> float:
         """The share of a restoration step ``d`` that is tried: all of it here."""
@@ -526,7 +530,7 @@ class SQPBase:
             box = self._restoration_box()
             barrier = self._restoration_barrier(self.z)
             psi = 0.5 * float(c @ c)
-            merit = psi + (barrier[2] if barrier is not None else 0.0)
+            merit = psi + self._restoration_barrier_value(self.z)
             psis.append(psi)
             if (
                 len(psis) > RESTORATION_WINDOW
@@ -547,9 +551,7 @@ class SQPBase:
             accepted = None
             while zeta <= ZETA_MAX:  # Levenberg–Marquardt: raise ζ until the step is accepted
                 with clock.phase("qp"):
-                    step = qp.solve_restoration(
-                        c, self.z, zeta, box, None if barrier is None else barrier[:2]
-                    )
+                    step = qp.solve_restoration(c, self.z, zeta, box, barrier)
                 if not step.ok:  # a stiffer proximal term conditions the QP better
                     zeta *= LM_REJECT_INCREASE
                     if zeta > ZETA_MAX:
@@ -568,9 +570,7 @@ class SQPBase:
                     break
                 z_t = np.clip(self.z + d, *box)
                 f_t, c_t, theta_t = self._trial(z_t)
-                merit_t = 0.5 * float(c_t @ c_t)
-                if barrier is not None:
-                    merit_t += self._restoration_barrier(z_t)[2]
+                merit_t = 0.5 * float(c_t @ c_t) + self._restoration_barrier_value(z_t)
                 ratio = (merit - merit_t) / pred if np.isfinite(merit_t) else -1.0
                 if ratio >= opts.armijo:
                     accepted = (z_t, f_t, c_t, theta_t)
