@@ -19,6 +19,11 @@ once, from the training data, before training:
   \ddot q)_i\big)`; a learned :math:`B` to :math:`s_{\tau,i}/s_{u,j}`; a learned potential to
   :math:`\bar{s_\tau \ell}`; a black-box network's output to :math:`s_{\ddot q}`.
 
+* a learned mass matrix beside *known* force terms (a URDF's gravity or input matrix) is
+  then rescaled by one factor :math:`\kappa`, :math:`\kappa M_0 \ddot q \approx Bu +
+  \tilde F - \nabla V` over the data (known terms only; a reduced-major-axis fit): those
+  terms fix the energy unit, which the rule above chooses freely only when nothing is
+  known;
 * a positive-semidefinite mass residual on a known mass matrix starts at 1 % of the known
   diagonal, :math:`\Delta M_0 \approx 10^{-2}\,\mathrm{diag}(M_{\text{known}})` (not at
   :math:`\approx 10^{-9}` of it);
@@ -240,6 +245,15 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
                 d = torch.diagonal(m.cholesky(q), dim1=-2, dim2=-1).abs().mean(0).double()
                 target = 1.0 / torch.sqrt(s.a_scale * ell)
                 m.set_row_scale(m.row_scale.double() * target / d)
+    # 1b. a learned mass matrix beside known force terms (a URDF's gravity, a known input
+    #     matrix): those fix the energy unit, so the mass matrix is rescaled by the one
+    #     factor that matches them, κ M0 q̈ ≈ Bu + F̃ - ∇V over the data
+    learned = [m for m in nets if isinstance(m, CholeskyMassMatrixNet) and not m.psd]
+    if learned and not _known(model.mass) and _has_known_force_terms(model):
+        kappa = _mass_unit(model, x, u, xn, float(dataset.dt), dtype)
+        if kappa is not None:
+            for m in learned:
+                m.set_row_scale(m.row_scale.double() * kappa**0.5)
     # 2. generalised-force scale of the data under the model's own mass matrix
     M0 = model.mass.mass_matrix(q)
     for m in nets:  # a PSD residual on a known mass matrix starts at 1 % of its diagonal
@@ -328,6 +342,44 @@ def _unexplained_force(model, x, u, xn, dt: float, dtype) -> torch.Tensor:
     for t in _known(model.general_force):
         r = r - t.force(q, v, u)
     return r
+
+
+def _mass_unit(model, x, u, xn, dt: float, dtype) -> float | None:
+    r"""The factor :math:`\kappa` that scales a learned mass matrix to the units of the
+    model's known force terms, fitted over the transitions' midpoints with
+    :math:`y = M_0\ddot q` and :math:`\tau = y - r` (the known forces,
+    :func:`_unexplained_force`).
+
+    It is the reduced-major-axis (geometric-mean) fit :math:`\kappa = \|\tau\| / \|y\|`,
+    signed by :math:`\sum y\cdot\tau` (Warton et al., "Bivariate line-fitting methods for
+    allometry", Biol. Rev. 81, 2006). Ordinary least squares, :math:`\sum y\cdot\tau /
+    \sum\|y\|^2`, is attenuated by everything in :math:`y` the known forces do not explain
+    (the Coriolis force, the start's diagonal shape). On the four bundled systems it left
+    the diagonal at 0.005-0.45 of the true one, against 0.04-0.8 for this fit.
+
+    Returns:
+        :math:`\kappa`, or ``None`` with a warning when the known forces are not positively
+        correlated with :math:`M_0\ddot q`.
+    """
+    nq = model.nq
+    mask = model.angle_mask or (False,) * nq
+    dq = state_difference(xn[:, :nq], x[:, :nq], mask)
+    q = (x[:, :nq] + 0.5 * dq).to(dtype)
+    a = ((xn[:, nq:] - x[:, nq:]) / dt).to(dtype)
+    y = (model.mass.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1).double()
+    tau = y - _unexplained_force(model, x, u, xn, dt, dtype).double()
+    corr = float((y * tau).sum())
+    tiny = torch.finfo(y.dtype).tiny
+    kappa = float(tau.pow(2).sum().sqrt() / y.pow(2).sum().sqrt().clamp_min(tiny))
+    if not corr > 0 or not 0 < kappa < float("inf"):
+        _log.warning(
+            "the known force terms are not positively correlated with the learned mass "
+            "matrix's M0 q̈ (sum %.3g); it keeps its data-derived start, in an energy unit "
+            "the known terms do not share",
+            corr,
+        )
+        return None
+    return kappa
 
 
 def _periodic_mask(nets, nq: int) -> tuple[bool, ...]:

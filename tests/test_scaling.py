@@ -156,3 +156,52 @@ def test_fully_learned_force_terms_get_the_whole_force_scale():
     a = (ds.x_next[:, 2:] - ds.x[:, 2:]) / ds.dt
     full = (model.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1).pow(2).mean(0).sqrt()
     torch.testing.assert_close(model.dissipation_term.net.out_scale, full, rtol=1e-6, atol=0)
+
+
+# ------------------------------------------- a learned mass matrix beside known force terms
+def test_learned_mass_beside_a_known_input_starts_at_the_true_mass_in_closed_form():
+    """1-DoF, q̈ = u / m with a known unit input: a constant learned mass matrix (network
+    weights zero) is rescaled to exactly m, whatever its data-derived start."""
+    from hybridsmm.components import (
+        CholeskyMassMatrixNet,
+        SelectionInputMatrix,
+        ZeroPotential,
+    )
+
+    m_true, dt = 3.7, 0.05
+    g = torch.Generator().manual_seed(0)
+    q, v, u = (torch.randn(200, 1, generator=g) for _ in range(3))
+    u = 20.0 * u
+    a = u / m_true  # exact under a zero-order hold: constant acceleration over the step
+    x = torch.cat([q, v], -1)
+    xn = torch.cat([q + v * dt + 0.5 * a * dt**2, v + a * dt], -1)
+    ds = TransitionDataset.from_arrays(x, u, xn, dt, angle_mask=[False])
+    mass = CholeskyMassMatrixNet(1, (8,))
+    with torch.no_grad():
+        for p in mass.net.parameters():
+            p.zero_()  # L(q) constant: M0 q̈ ∝ u exactly
+    model = hs.models.StructuredMechanicalModel(
+        mass, ZeroPotential(1), input_matrix=SelectionInputMatrix(1, [0])
+    ).double()
+    calibrate(model, ds)
+    M0 = model.mass.mass_matrix(q[:5])
+    torch.testing.assert_close(M0, torch.full_like(M0, m_true), rtol=1e-10, atol=0)
+    torch.testing.assert_close(model(x, u)[:, 1:], a, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("system", ["cartpole", "furuta", "acrobot", "double_cartpole"])
+@pytest.mark.parametrize("learned", [(), ("input",), ("potential",), ("dissipation",)])
+def test_learned_mass_beside_known_urdf_terms_starts_in_the_data_units(system, learned):
+    """A URDF model whose mass matrix is learned and whose gravity or input is known starts
+    within 10x of the loss of predicting no motion (it started 6e3-2.5e5x above it when the
+    mass matrix kept the fully learned model's arbitrary energy unit)."""
+    from hybridsmm.angles import state_difference
+    from hybridsmm.metrics import test_mse
+
+    sys_ = hs.systems.load(system)
+    ds = sample_transitions(sys_, 512, seed=0)
+    torch.manual_seed(0)
+    model = hs.from_urdf(sys_, mass="learned", **{k: "learned" for k in learned})
+    calibrate(model, ds)
+    still = state_difference(ds.x_next, ds.x, ds.angle_mask).pow(2).sum(-1).mean()
+    assert test_mse(model, ds) < 10 * float(still)
