@@ -16,6 +16,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -71,6 +72,20 @@ def rk4_step(
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
+def positive_int(value, name: str) -> int:
+    """``value`` as an ``int`` if it is a positive integer (Python or NumPy, not a bool).
+
+    The one rule for counts such as ``substeps``: ``2.0``, ``"2"``, ``None`` and ``True``
+    are refused rather than converted.
+
+    Raises:
+        InvalidValueError: anything else, naming ``name`` and the value.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise InvalidValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
 class Integrator(nn.Module, ABC):
     r"""Base discrete model: ``step(x, u) -> x_next`` over one step ``dt`` [s].
 
@@ -101,11 +116,9 @@ class Integrator(nn.Module, ABC):
             raise InvalidValueError(f"time step dt must be a positive finite number, got {dt!r}")
         if not isinstance(model, DynamicsModel):
             raise InvalidTypeError(f"model must be a DynamicsModel, got {type(model).__name__}")
-        if isinstance(substeps, bool) or int(substeps) != substeps or substeps < 1:
-            raise InvalidValueError(f"substeps must be a positive integer, got {substeps!r}")
         self.model = model
         self.dt = h
-        self.substeps = int(substeps)
+        self.substeps = positive_int(substeps, "substeps")
         self.h = self.dt / self.substeps
         self.nq, self.nu = model.nq, model.nu
 

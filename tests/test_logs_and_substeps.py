@@ -141,3 +141,25 @@ def test_from_log_refuses_bad_time_stamps_and_flags_limits(cartpole):
     clean = tr.unflagged()
     assert len(clean) == int((ds.flags[0] == 0).sum()) and clean.flags is not None
     assert math.isfinite(float(clean.x.sum()))
+
+
+@pytest.mark.parametrize("bad", [0, -1, 2.0, "2", None, True])
+def test_integrators_share_the_positive_integer_rule_for_substeps(cartpole, bad):
+    """The integrators and the transcription's RK4 use one rule: a float, a string, None or a
+    bool is refused with the library's error (not converted, not a built-in TypeError)."""
+    from hybridsmm.integrators import positive_int
+
+    with pytest.raises(InvalidValueError, match="substeps must be a positive integer"):
+        hs.RK4(cartpole.true_model, 0.05, substeps=bad)
+    with pytest.raises(InvalidValueError, match="substeps must be a positive integer"):
+        hs.make_integrator("euler", cartpole.true_model, 0.05, substeps=bad)
+    with pytest.raises(InvalidValueError, match="substeps must be a positive integer"):
+        positive_int(bad, "substeps")
+
+
+def test_integrators_accept_numpy_integers_for_substeps(cartpole):
+    x = torch.tensor([[0.1, 0.2, 0.3, -0.4]], dtype=torch.float64)
+    u = torch.tensor([[1.0]], dtype=torch.float64)
+    a = hs.RK4(cartpole.true_model, 0.05, substeps=np.int64(3))
+    assert a.substeps == 3 and type(a.substeps) is int
+    assert torch.equal(a.step(x, u), hs.RK4(cartpole.true_model, 0.05, substeps=3).step(x, u))

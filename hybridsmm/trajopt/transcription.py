@@ -32,7 +32,7 @@ import scipy.sparse as sp
 import torch
 
 from ..exceptions import InvalidValueError, ShapeError, SolverError
-from ..integrators import rk4_step
+from ..integrators import positive_int, rk4_step
 from ..linearization import GradMode
 from ._derivatives import (
     check_finite,
@@ -50,13 +50,6 @@ logger = logging.getLogger(__name__)
 
 #: RK4 steps per segment of :meth:`TrajectoryTranscription.integration_errors`
 INTEGRATION_CHECK_SUBSTEPS = 20
-
-
-def _positive_int(value, name: str) -> int:
-    """``value`` as an int if it is a positive integer (not a bool), else InvalidValueError."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise InvalidValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 #: models whose finite-difference Hessian fallback was already logged (logged once per model)
@@ -195,7 +188,7 @@ class TrajectoryTranscription(StructuredNLP):
             NonFiniteError: ``x`` or ``u`` holds NaN or Inf.
             InvalidValueError: ``substeps`` not a positive integer.
         """
-        substeps = _positive_int(substeps, "substeps")
+        substeps = positive_int(substeps, "substeps")
         x = np.asarray(x, dtype=np.float64)
         u = np.asarray(u, dtype=np.float64)
         for name, value, shape in (("x", x, self.x_index.shape), ("u", u, self.u_index.shape)):
@@ -462,7 +455,7 @@ class RK4Shooting(TrajectoryTranscription):
         substeps: int = 1,
     ) -> None:
         super().__init__(problem)
-        substeps = _positive_int(substeps, "substeps")
+        substeps = positive_int(substeps, "substeps")
         if step is not None and substeps != 1:
             raise InvalidValueError("give substeps to the step you pass, not to RK4Shooting")
         self.substeps = int(substeps)
