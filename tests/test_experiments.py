@@ -255,6 +255,8 @@ def test_table1_counts_converged_plans_and_labels_the_bigger_bbnn():
     assert tab["bbnn"]["converged"][0] == pytest.approx(1 / 3)
     md = report.table1_markdown(report.swingup_table(recs))
     assert "3/3 converged" in md and "1/3 converged" in md and "0/1 converged" in md
+    # J of the SMM-C row: 1e-3, 2e-3, 3e-3 -> mean 2e-3, std sqrt(2/3) e-3, median 2e-3
+    assert "(2.00e-03 ± 8.16e-04), median 2.00e-03 (3)" in md
 
 
 def test_fig2_ratio_is_per_seed_and_checked_against_the_claim():

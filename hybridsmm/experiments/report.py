@@ -239,9 +239,16 @@ def _fmt(stat) -> str:
     return f"({mean:.2e} ± {std:.2e})" if not math.isnan(std) else f"{mean:.2e}"
 
 
+def _fmt_seeds(stat: SeedStats | None) -> str:
+    """Our value over seeds: mean ± std, then the median and the seed count."""
+    if stat is None:
+        return "–"
+    return f"{_fmt(stat)}, median {stat.median:.2e} ({stat.n})"
+
+
 def table1_markdown(sw: dict) -> str:
-    """Table 1 in Markdown, our J^π beside the paper's, then final distances and how many
-    SQP runs converged (``sw``: :func:`swingup_table`)."""
+    """Table 1 in Markdown, our J^π (mean ± std, median and seed count) beside the paper's,
+    then final distances and how many SQP runs converged (``sw``: :func:`swingup_table`)."""
     cols = ["smmc", "bbnn", "bbnn-32768", "true"]
     lines = [
         "| system | "
@@ -252,13 +259,14 @@ def table1_markdown(sw: dict) -> str:
         "|---" * (1 + 2 * len(cols)) + "|",
     ]
     for s in sorted(set(sw) | set(PAPER_TABLE1)):
-        ours = [_fmt(sw.get(s, {}).get(c, {}).get("J")) for c in cols]
+        ours = [_fmt_seeds(sw.get(s, {}).get(c, {}).get("J")) for c in cols]
         paper = [_fmt(PAPER_TABLE1.get(s, {}).get(c)) for c in cols]
         lines.append(f"| {s} | " + " | ".join(ours) + " | " + " | ".join(paper) + " |")
     # what the authors' code scored, and whether the planner converged on the model
     lines += [
         "",
-        "Final-state distance ‖x_T ⊖ x_g‖ (mean ± std) and SQP runs converged on the model:",
+        "Final-state distance ‖x_T ⊖ x_g‖ (mean ± std, median, seeds) and SQP runs converged "
+        "on the model:",
         "",
         "| system | " + " | ".join(cols) + " |",
         "|---" * (1 + len(cols)) + "|",
@@ -269,7 +277,7 @@ def table1_markdown(sw: dict) -> str:
             d = sw[s].get(c, {})
             conv = d.get("converged")
             ok = f", {round(conv[0] * conv[2])}/{conv[2]} converged" if conv else ""
-            cells.append(_fmt(d.get("final")) + ok if d else "–")
+            cells.append(_fmt_seeds(d.get("final")) + ok if d else "–")
         lines.append(f"| {s} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
