@@ -33,6 +33,7 @@ extensions = [
     "sphinx.ext.viewcode",
     "sphinx_gallery.gen_gallery",
     "sphinxarg.ext",
+    "myst_parser",  # the study's Markdown tables (docs/results/fig2/*.md) on the results page
 ]
 
 # autodoc: members in __all__ order, documented members only; type hints in the text
@@ -88,8 +89,10 @@ html_theme = "furo"
 html_title = "hybridsmm"
 html_static_path = ["_static"]
 html_css_files = ["hybridsmm.css"]
-exclude_patterns = ["_build", "results/**/*.txt"]
-suppress_warnings = ["autosummary.import_cycle"]
+exclude_patterns = ["_build", "results/**/*.txt", "results/**/*.md"]
+# myst.header: the results page includes fragments of the report's summary.md, which
+# begin at its per-system headings (level 3); they nest under the page's own sections
+suppress_warnings = ["autosummary.import_cycle", "myst.header"]
 
 
 # autodoc hooks (Sphinx events) for three things plain autodoc renders wrongly here; every

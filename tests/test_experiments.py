@@ -283,6 +283,27 @@ def test_fig2_ratio_is_per_seed_and_checked_against_the_claim():
     assert "✗" in md
 
 
+def test_fig2_panels_fill_a_two_column_grid(tmp_path):
+    """One panel per system, two per row: three systems draw a 2 x 2 grid with the fourth
+    axis removed (the PNG is about as tall as wide), two draw one row."""
+    import matplotlib.image as mpimg
+
+    def rec(system, model, n, mse):
+        p = {"system": system, "model": model, "n_train": n, "seed": 0}
+        return {"cell": {"params": p}, "result": {"metrics": {"test_mse": mse}}}
+
+    recs = [rec(s, m, n, 1.0 / n) for s in ("a", "b", "c") for m in ("smmc", "bbnn")
+            for n in (256, 512)]  # fmt: skip
+    table = report.generalization_table(recs)
+    h3, w3 = mpimg.imread(report.plot_fig2(table, tmp_path / "three.png")).shape[:2]
+    two = {k: table[k] for k in ("a", "b")}
+    h2, w2 = mpimg.imread(report.plot_fig2(two, tmp_path / "two.png")).shape[:2]
+    assert w3 == pytest.approx(w2, rel=0.02)  # two columns in both
+    assert h3 == pytest.approx(2 * h2, rel=0.05)  # two rows against one
+    with pytest.raises(DataError):
+        report.plot_fig2({}, tmp_path / "none.png")
+
+
 def test_swingup_tracks_on_the_variant_asked_for(tmp_path):
     """``variant`` is the plant: a plan made on the frictionless true model tracks that model
     to round-off, but on the friction plant the same plan and TVLQR miss by far more; the

@@ -204,8 +204,13 @@ def plot_fig2(
     systems = sorted(table)
     if not systems:
         raise DataError("no generalization results to plot; pass result dicts or JSON paths")
-    fig, axes = plt.subplots(1, len(systems), figsize=(4.5 * len(systems), 3.6), squeeze=False)
-    for ax, s in zip(axes[0], systems, strict=True):
+    # up to two panels side by side, more in a grid of two columns (legible on a page)
+    ncols = min(2, len(systems))
+    nrows = -(-len(systems) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(5.2 * ncols, 3.9 * nrows), squeeze=False)
+    for ax in axes.flat[len(systems) :]:
+        ax.remove()
+    for ax, s in zip(axes.flat, systems, strict=False):
         for model, by_n in sorted(table[s].items()):
             ns = np.array(sorted(by_n))
             med = np.array([by_n[n].median for n in ns])
