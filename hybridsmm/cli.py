@@ -129,6 +129,7 @@ def _swingup(args: argparse.Namespace) -> int:
         method=args.method,
         grid=args.grid,
         switch_radius=args.switch_radius,
+        max_iterations=args.max_iterations,
         workers=args.workers,
         progress=not args.no_progress,
     )
@@ -308,6 +309,7 @@ def _add_generalization(sub) -> None:
 
 def _add_swingup(sub) -> None:
     from .experiments.swingup import GRIDS, SWINGUP_SYSTEMS
+    from .protocol import SWINGUP_MAX_ITERATIONS
     from .systems import VARIANTS
 
     sizes = {k: len(g["q"]) * len(g["r"]) * len(g["qf"]) for k, g in GRIDS.items()}
@@ -361,6 +363,12 @@ def _add_swingup(sub) -> None:
         type=_positive_float,
         default=None,
         help="hand over to the goal LQR once ||x - x_g|| is below this (default: never)",
+    )
+    p.add_argument(
+        "--max-iterations",
+        type=_positive,
+        default=SWINGUP_MAX_ITERATIONS,
+        help=_default("SQP iteration budget of the plan, restoration iterations included"),
     )
     p.add_argument(
         "--workers",

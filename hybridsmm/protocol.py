@@ -45,6 +45,7 @@ __all__ = [
     "SWINGUP_TASKS",
     "SWINGUP_HORIZON",
     "SWINGUP_KNOTS",
+    "SWINGUP_MAX_ITERATIONS",
     "TVLQR_GRID",
     "TVLQR_GRIDS",
     "paper_widths",
@@ -67,6 +68,13 @@ U_LIMIT = 200.0
 SWINGUP_HORIZON = 2.5
 #: knots N of the swing-up plan (N - 1 = 50 segments of 0.05 s)
 SWINGUP_KNOTS = 51
+#: SQP iteration budget of a swing-up plan (restoration iterations included; with the
+#: default ``auto`` bound treatment, the budget of each of its two methods). The paper
+#: states none; this is the budget of our solver suite (``benchmarks/bench_trajopt_suite.py``,
+#: where no converged run needed more), below IPOPT's default ``max_iter`` of 3000. A
+#: budget of 100 stopped one of the fifteen learned acrobot plans of Table 1 short: it
+#: converges in 148 iterations.
+SWINGUP_MAX_ITERATIONS = 1000
 
 
 @dataclass(frozen=True)

@@ -81,3 +81,25 @@ def test_swingup_cli_records_the_variant(tmp_path, capsys):
     res = json.loads(out.read_text())
     assert res["config"]["variant"] == "friction" and res["J"] < 1e-12
     assert png.stat().st_size > 10_000
+
+
+def test_swingup_cli_budget_is_honoured_and_recorded(tmp_path, capsys):
+    """``--max-iterations`` reaches the SQP (a budget of 2 cannot converge a swing-up from
+    a straight line) and is recorded; its default is the protocol's budget."""
+    import json
+
+    from hybridsmm.protocol import SWINGUP_MAX_ITERATIONS
+
+    parser = cli.build_parser()
+    sw = _subparsers(parser)["swingup"]
+    budget = next(a for a in _options(sw) if "--max-iterations" in a.option_strings)
+    assert budget.default == SWINGUP_MAX_ITERATIONS
+    out = tmp_path / "r.json"
+    argv = ["swingup", "--system", "cartpole", "--grid", "tiny", "--max-iterations", "2"]
+    # a plan that did not converge: exit status 1, the result still written
+    assert cli.main([*argv, "--workers", "1", "--no-progress", "--json", str(out)]) == 1
+    capsys.readouterr()
+    res = json.loads(out.read_text())
+    assert res["config"]["max_iterations"] == 2
+    assert res["solver"]["status"] == "max_iterations" and not res["solver"]["success"]
+    assert res["solver"]["iterations"] <= 2 * 2  # auto: interior point, then active set

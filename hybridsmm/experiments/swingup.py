@@ -66,7 +66,7 @@ def run_swingup(
     grid: str = "paper",
     switch_radius: float | None = None,
     metric: str = "cost",
-    max_iterations: int = 100,
+    max_iterations: int = protocol.SWINGUP_MAX_ITERATIONS,
     workers: int | None = None,
     progress: bool | None = None,
     design_model=None,
@@ -87,7 +87,8 @@ def run_swingup(
         grid: a key of :data:`GRIDS`.
         switch_radius: hand over to the goal LQR once ``‖x − x_g‖`` is below it.
         metric: grid selection metric, ``"cost"`` (J^π) or ``"final_distance"``.
-        max_iterations: SQP iterations.
+        max_iterations: SQP iterations, restoration included
+            (:data:`hybridsmm.protocol.SWINGUP_MAX_ITERATIONS`); recorded in ``config``.
         workers: processes for the grid (default: cores).
         progress: tqdm bars.
         design_model: use this model object instead of building/loading one.
@@ -167,6 +168,7 @@ def run_swingup(
             "grid_size": len(g["q"]) * len(g["r"]) * len(g["qf"]),
             "switch_radius": switch_radius,
             "metric": metric,
+            "max_iterations": max_iterations,
         },
         "J": None if best is None else best.cost,
         "final_distance": None if best is None else best.final_distance,
