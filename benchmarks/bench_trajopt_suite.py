@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from hybridsmm import systems
+from hybridsmm import protocol, systems
 from hybridsmm.trajopt import SQPOptions, TrajectoryProblem, make_transcription, solve_nlp
 
 SYSTEMS = ("cartpole", "furuta", "acrobot", "double_cartpole")
@@ -69,9 +69,9 @@ SAME_OPTIMUM_RTOL = 1e-5
 SPURIOUS_ERROR = 0.5
 #: ... or this multiple of the error of IPOPT's converged plan of the same problem
 SPURIOUS_RATIO = 10.0
-#: iteration budget of both solvers (the same for both: IPOPT needs up to ~500 iterations on
-#: some of these problems, and so do we)
-MAX_ITERATIONS = 1000
+#: iteration budget of both solvers: the library's swing-up budget, the same for both (IPOPT
+#: needs up to ~500 iterations on some of these problems, and so do we)
+MAX_ITERATIONS = protocol.SWINGUP_MAX_ITERATIONS
 IPOPT_OPTIONS = {
     "ipopt.print_level": 0,
     "print_time": False,

@@ -70,8 +70,8 @@ SWINGUP_HORIZON = 2.5
 SWINGUP_KNOTS = 51
 #: SQP iteration budget of a swing-up plan (restoration iterations included; with the
 #: default ``auto`` bound treatment, the budget of each of its two methods). The paper
-#: states none; this is the budget of our solver suite (``benchmarks/bench_trajopt_suite.py``,
-#: where no converged run needed more), below IPOPT's default ``max_iter`` of 3000. A
+#: states none; our solver suite (``benchmarks/bench_trajopt_suite.py``) gives it to both
+#: solvers, and no converged run there needed more; IPOPT's default ``max_iter`` is 3000. A
 #: budget of 100 stopped one of the fifteen learned acrobot plans of Table 1 short: it
 #: converges in 148 iterations.
 SWINGUP_MAX_ITERATIONS = 1000
