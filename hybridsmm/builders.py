@@ -42,6 +42,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from .components import (
+    DEFAULT_DISSIPATION_FORM,
+    DISSIPATION_FORMS,
     ArmatureMassMatrix,
     CholeskyMassMatrixNet,
     DissipationNet,
@@ -67,7 +69,15 @@ from .protocol import paper_widths
 from .systems import System
 from .systems import load as load_system
 
-__all__ = ["smmc", "smm", "bbnn", "from_urdf", "build_model", "MODEL_KINDS"]
+__all__ = [
+    "smmc",
+    "smm",
+    "bbnn",
+    "from_urdf",
+    "build_model",
+    "dissipation_form_of",
+    "MODEL_KINDS",
+]
 
 
 def smmc(
@@ -77,6 +87,7 @@ def smmc(
     activation: str = "tanh",
     angle_mask: Sequence[bool] | None = None,
     periodic: bool = False,
+    dissipation_form: str = DEFAULT_DISSIPATION_FORM,
 ) -> StructuredMechanicalModel:
     """Fully black-box SMM-C: Cholesky-net ``M``, MLP ``V``, MLP ``B``, MLP ``F̃`` (float64).
 
@@ -99,13 +110,19 @@ def smmc(
             ``(cos q_i, sin q_i)`` instead of raw ``q`` (the paper feeds raw ``q``). The
             networks are then 2π-periodic in the angles, as the true dynamics are (see
             ``examples/furuta_prior.py`` for its effect with little data).
+        dissipation_form: form of :math:`\\tilde F`: ``"free"`` (default, the paper's
+            :math:`\\mathrm{MLP}([q, \\dot q])`), ``"rest"`` (zero at rest) or ``"passive"``
+            (:math:`-D(q, \\dot q)\\dot q`, :math:`D \\succeq 0`); see
+            :class:`~hybridsmm.components.DissipationNet`.
     """
     per = _periodic(periodic, angle_mask, nq)
     return StructuredMechanicalModel(
         CholeskyMassMatrixNet(nq, hidden, activation, diag_init=10.0, periodic=per),
         PotentialNet(nq, hidden, activation, periodic=per),
         input_matrix=InputMatrixNet(nq, nu, hidden, activation, periodic=per),
-        dissipation=DissipationNet(nq, hidden, activation, zero_init=True, periodic=per),
+        dissipation=DissipationNet(
+            nq, hidden, activation, zero_init=True, periodic=per, form=dissipation_form
+        ),
         angle_mask=angle_mask,
     ).double()
 
@@ -117,16 +134,23 @@ def smm(
     activation: str = "tanh",
     angle_mask: Sequence[bool] | None = None,
     periodic: bool = False,
+    dissipation_form: str = DEFAULT_DISSIPATION_FORM,
 ) -> StructuredMechanicalModel:
     """General SMM: Cholesky-net ``M``, MLP ``V``, MLP ``F(q, q̇, u)`` (float64).
 
-    ``periodic``: as in :func:`smmc`.
+    ``periodic``: as in :func:`smmc`. ``dissipation_form``: ``"free"`` for the paper's
+    :math:`F = f([q, \\dot q, u])`; otherwise (``"passive"``, ``"rest"``: a force with an
+    input cannot be passive) :math:`F = f([q, \\dot q, u]) - f([q, 0, 0])`, zero at rest and
+    unforced (:class:`~hybridsmm.components.ForceNet`).
     """
+    _check_form(dissipation_form)
     per = _periodic(periodic, angle_mask, nq)
     return StructuredMechanicalModel(
         CholeskyMassMatrixNet(nq, hidden, activation, periodic=per),
         PotentialNet(nq, hidden, activation, periodic=per),
-        force=ForceNet(nq, nu, hidden, activation, periodic=per),
+        force=ForceNet(
+            nq, nu, hidden, activation, periodic=per, vanish_at_rest=dissipation_form != "free"
+        ),
         angle_mask=angle_mask,
     ).double()
 
@@ -142,6 +166,32 @@ def bbnn(
     """The paper's black-box network (float64); ``periodic`` as in :func:`smmc`."""
     per = _periodic(periodic, angle_mask, nq)
     return BlackBoxModel(nq, nu, hidden, activation, angle_mask=angle_mask, periodic=per).double()
+
+
+def _check_form(form: str) -> None:
+    if form not in DISSIPATION_FORMS:
+        raise UnknownNameError(
+            f"unknown dissipation form {form!r}; valid: {list(DISSIPATION_FORMS)}"
+        )
+
+
+def dissipation_form_of(model) -> str | None:
+    """The form of the learned non-conservative force of ``model`` (``"passive"``,
+    ``"rest"`` or ``"free"``; see :class:`~hybridsmm.components.DissipationNet`), or ``None``
+    when it has none (a BBNN, a model of known terms only).
+
+    Raises:
+        InvalidValueError: networks of different forms in one model (not built here).
+    """
+    forms = set()
+    for m in model.modules():
+        if isinstance(m, DissipationNet):
+            forms.add(m.form)
+        elif isinstance(m, ForceNet):
+            forms.add("rest" if m.vanish_at_rest else "free")
+    if len(forms) > 1:
+        raise InvalidValueError(f"model mixes dissipation forms {sorted(forms)}")
+    return forms.pop() if forms else None
 
 
 def _periodic(periodic: bool, angle_mask, nq: int) -> list[bool] | None:
@@ -177,6 +227,7 @@ def from_urdf(
     physical: str = "log_cholesky",
     periodic: bool = False,
     armature: str | float | Sequence[float] | JointArmature | None = None,
+    dissipation_form: str = DEFAULT_DISSIPATION_FORM,
 ) -> StructuredMechanicalModel:
     """Compose an SMM-C from a URDF, choosing per term what is known and what is learned.
 
@@ -199,6 +250,10 @@ def from_urdf(
             :math:`M = M_{\\text{links}}(q) + \\mathrm{diag}(a)` (module docstring table);
             with ``mass="known"`` it goes through Pinocchio's ``model.armature`` so the model
             stays one fused ABA call.
+        dissipation_form: form of the learned :math:`\\tilde F` (``dissipation`` options
+            ``learned`` and ``*+residual``): ``"passive"``, ``"rest"`` or ``"free"``; see
+            :class:`~hybridsmm.components.DissipationNet`. A residual on a known friction
+            takes ``"rest"`` for ``"passive"``: a correction may have either sign.
 
     Returns:
         a float64 :class:`~hybridsmm.models.StructuredMechanicalModel`; known terms hold no
@@ -209,6 +264,11 @@ def from_urdf(
     robot, nq, nu = system.robot, system.nq, system.nu
     h = tuple(hidden) if hidden is not None else paper_widths(system.name)[0]
     per = _periodic(periodic, system.angle_mask, nq)
+    _check_form(dissipation_form)
+    form = dissipation_form
+    # a correction to a known friction may have either sign: not passive itself (the sum
+    # should be), so it vanishes at rest and starts at exactly zero
+    residual = "rest" if form == "passive" else form
     shared: list[InertialParameters] = []
     arm = _armature(armature, nq)
     if arm is not None and mass != "known":
@@ -255,14 +315,14 @@ def from_urdf(
         "known": lambda: JointFriction.from_robot(robot),
         "friction": lambda: JointFriction.from_robot(robot, learnable=True),
         "friction_from_data": lambda: _from_data(JointFriction.from_robot(robot, learnable=True)),
-        "learned": lambda: DissipationNet(nq, h, activation, periodic=per),
+        "learned": lambda: DissipationNet(nq, h, activation, periodic=per, form=form),
         "known+residual": lambda: DissipationSum(
             JointFriction.from_robot(robot),
-            DissipationNet(nq, h, activation, zero_init=True, periodic=per),
+            DissipationNet(nq, h, activation, zero_init=True, periodic=per, form=residual),
         ),
         "friction+residual": lambda: DissipationSum(
             JointFriction.from_robot(robot, learnable=True),
-            DissipationNet(nq, h, activation, zero_init=True, periodic=per),
+            DissipationNet(nq, h, activation, zero_init=True, periodic=per, form=residual),
         ),
     }
     model = StructuredMechanicalModel(
@@ -328,6 +388,7 @@ def build_model(
     variant: str = "paper",
     hidden=None,
     periodic: bool = False,
+    dissipation_form: str = DEFAULT_DISSIPATION_FORM,
 ) -> DynamicsModel:
     """Build a model of a named kind for a system (see :data:`MODEL_KINDS`).
 
@@ -338,6 +399,8 @@ def build_model(
         hidden: override the paper's widths.
         periodic: networks see angles as ``(cos q_i, sin q_i)`` (see :func:`smmc`); no
             effect on ``true``.
+        dissipation_form: form of a learned :math:`\\tilde F` or :math:`F` (see
+            :func:`smmc`, :func:`smm`); no effect on ``bbnn``, ``true``, ``prior_friction``.
 
     Raises:
         UnknownNameError: unknown kind, listing the valid ones.
@@ -350,11 +413,13 @@ def build_model(
     nq, nu, mask = system.nq, system.nu, system.angle_mask
     if kind == "bbnn":
         return bbnn(nq, nu, hidden or bb_w, angle_mask=mask, periodic=periodic)
+    _check_form(dissipation_form)
+    form = {"angle_mask": mask, "periodic": periodic, "dissipation_form": dissipation_form}
     if kind == "smmc":
-        return smmc(nq, nu, hidden or smm_w, angle_mask=mask, periodic=periodic)
+        return smmc(nq, nu, hidden or smm_w, **form)
     if kind == "smm":
-        return smm(nq, nu, hidden or smm_w, angle_mask=mask, periodic=periodic)
-    kw = {"hidden": hidden, "periodic": periodic}
+        return smm(nq, nu, hidden or smm_w, **form)
+    kw = {"hidden": hidden, "periodic": periodic, "dissipation_form": dissipation_form}
     if kind == "prior":
         return from_urdf(system, dissipation="learned", **kw)
     if kind == "prior_friction":

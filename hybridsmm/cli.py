@@ -20,6 +20,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from .components import DEFAULT_DISSIPATION_FORM, DISSIPATION_FORMS
 from .exceptions import HybridSMMError
 
 __all__ = ["main", "build_parser"]
@@ -105,6 +106,7 @@ def _generalization(args: argparse.Namespace) -> int:
         progress=False if args.no_progress else None,
         model_out=args.save_model,
         periodic=args.periodic,
+        dissipation_form=args.dissipation_form,
     )
     m = res["metrics"]
     print(
@@ -291,6 +293,13 @@ def _add_generalization(sub) -> None:
         "--periodic",
         action="store_true",
         help="networks see angles as (cos q, sin q) (the paper: raw angles)",
+    )
+    p.add_argument(
+        "--dissipation-form",
+        choices=DISSIPATION_FORMS,
+        default=DEFAULT_DISSIPATION_FORM,
+        help="form of the learned non-conservative force F~(q, q'): free (the paper's), rest "
+        "(zero at rest) or passive (-D q', D PSD) (default: %(default)s)",
     )
     p.add_argument(
         "--plot",

@@ -279,8 +279,11 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
             out = tau.unsqueeze(-1) / s.u_scale.unsqueeze(0)  # (nq, nu), row-major as B
             m.net.set_normalization(s.q_shift, s.q_scale, out.reshape(-1))
         elif isinstance(m, DissipationNet):
+            # passive form -L Lᵀ q̇: row i of L scaled by sqrt(τ_i / s_v,i), so that a damping
+            # matrix of order one in the network's units gives forces of order τ
+            out = (tau / s.v_scale).sqrt()[m.out_rows] if m.form == "passive" else tau
             m.net.set_normalization(
-                torch.cat([s.q_shift, s.v_shift]), torch.cat([s.q_scale, s.v_scale]), tau
+                torch.cat([s.q_shift, s.v_shift]), torch.cat([s.q_scale, s.v_scale]), out
             )
         elif isinstance(m, ForceNet):
             zeros = torch.zeros(nu, dtype=torch.float64)

@@ -8,7 +8,7 @@ import json
 import pytest
 import torch
 
-from hybridsmm.builders import build_model
+from hybridsmm.builders import build_model, dissipation_form_of
 from hybridsmm.exceptions import CheckpointError, DataError, HybridSMMError
 from hybridsmm.experiments import artifacts
 from hybridsmm.experiments.sweep import Cell
@@ -48,6 +48,54 @@ def test_trained_model_round_trips_and_refuses_another_system_or_variant(tmp_pat
     torch.save({"model_state": blob["model_state"], "build": blob["build"]}, old)
     with pytest.raises(CheckpointError, match="do not record the system"):
         artifacts.load_trained_model("bbnn", load("furuta"), old)
+
+
+@pytest.mark.parametrize(
+    ("kind", "form"),
+    [("smmc", "passive"), ("smmc", "rest"), ("smmc", "free"), ("smm", "rest"), ("prior", "free")],
+)
+def test_dissipation_form_is_saved_and_rebuilt(tmp_path, kind, form):
+    cartpole = load("cartpole")
+    torch.manual_seed(0)
+    net = build_model(kind, cartpole, hidden=(8,), dissipation_form=form)
+    want = "rest" if kind == "smm" and form == "passive" else form
+    assert dissipation_form_of(net) == want
+    path = artifacts.save_trained_model(net, tmp_path / "m.pt", kind=kind, system=cartpole,
+                                        hidden=(8,))  # fmt: skip
+    assert torch.load(path, weights_only=True)["build"]["dissipation_form"] == want
+    back = artifacts.load_trained_model(kind, cartpole, path)
+    assert dissipation_form_of(back) == want
+    x, u = torch.randn(5, 4, dtype=torch.float64), torch.randn(5, 1, dtype=torch.float64)
+    torch.testing.assert_close(back.acceleration(x[:, :2], x[:, 2:], u),
+                               net.acceleration(x[:, :2], x[:, 2:], u), rtol=0, atol=0)  # fmt: skip
+
+
+def test_weights_without_a_recorded_form_load_as_the_papers_free_force(tmp_path):
+    """Files written before the form was recorded hold the paper's F̃ = MLP([q, q̇]): they
+    load as that, not as today's default (whose parameters differ in shape)."""
+    cartpole = load("cartpole")
+    torch.manual_seed(0)
+    net = build_model("smmc", cartpole, hidden=(8,), dissipation_form="free")
+    path = artifacts.save_trained_model(net, tmp_path / "m.pt", kind="smmc", system=cartpole,
+                                        hidden=(8,))  # fmt: skip
+    blob = torch.load(path, weights_only=True)
+    del blob["build"]["dissipation_form"]
+    torch.save(blob, path)
+    back = artifacts.load_trained_model("smmc", cartpole, path)
+    assert dissipation_form_of(back) == "free"
+    blob["build"]["dissipation_form"] = "sticky"
+    torch.save(blob, path)
+    with pytest.raises(CheckpointError, match="unknown dissipation form 'sticky'"):
+        artifacts.load_trained_model("smmc", cartpole, path)
+    # the sweep keeps non-default forms apart
+    paths = {
+        f: artifacts.model_weights_path("r", "cartpole", "smmc", 64, 0, dissipation_form=f)
+        for f in (None, "passive", "rest", "free")
+    }
+    assert paths[None] == paths["free"] != paths["rest"] != paths["passive"]
+    assert paths["passive"].name == "cartpole_smmc_passive_64_0.pt"
+    assert dissipation_form_of(build_model("bbnn", cartpole)) is None
+    assert dissipation_form_of(build_model("prior_friction", cartpole)) is None
 
 
 def test_result_store_has_put_records(tmp_path, caplog):

@@ -24,6 +24,7 @@ import torch
 import hybridsmm as hs
 from hybridsmm import components as C
 from hybridsmm.components._mlp import ACTIVATIONS
+from hybridsmm.exceptions import StructureError, UnknownNameError
 from hybridsmm.testing import euler_lagrange_torque
 
 torch.set_num_threads(1)
@@ -341,13 +342,89 @@ def test_joint_friction_closed_form_and_urdf_coefficients():
 
 def test_dissipation_net_zero_init_and_sum():
     torch.manual_seed(0)
-    net = C.DissipationNet(2, zero_init=True).double()
     q, v = _rand(4, 2), _rand(4, 2, seed=1)
-    assert torch.count_nonzero(net.force(q, v)) == 0
+    for form in ("rest", "free"):  # exactly zero
+        net = C.DissipationNet(2, zero_init=True, form=form).double()
+        assert torch.count_nonzero(net.force(q, v)) == 0
+    # passive: L = 0 is a stationary point, so it starts small, not at zero
+    small = C.DissipationNet(2, zero_init=True, form="passive").double()
+    big = C.DissipationNet(2, form="passive").double()
+    with torch.no_grad():
+        for a, b in zip(big.parameters(), small.parameters(), strict=True):
+            a.copy_(b)
+        big.net.layers[-1].weight.div_(C.PASSIVE_ZERO_INIT)
+        big.net.layers[-1].bias.div_(C.PASSIVE_ZERO_INIT)
+    # the force is quadratic in L: 1e-4 of the same network without the scaling
+    torch.testing.assert_close(
+        small.force(q, v), C.PASSIVE_ZERO_INIT**2 * big.force(q, v), rtol=1e-12, atol=0
+    )
+    assert torch.count_nonzero(small.force(q, v)) > 0
+    net = C.DissipationNet(2, zero_init=True, form="rest").double()
     fric = C.JointFriction([0.1, 0.2], [0.0, 0.3])
     torch.testing.assert_close(C.DissipationSum(fric, net).force(q, v), fric.force(q, v))
     assert torch.count_nonzero(C.ZeroDissipation(2).force(q, v[0])) == 0
     assert C.ZeroDissipation(2).force(q, v[0]).shape == (4, 2)
+
+
+@pytest.mark.parametrize("nq", [1, 2, 3])
+def test_passive_dissipation_never_does_positive_work_and_vanishes_at_rest(nq):
+    torch.manual_seed(nq)
+    net = C.DissipationNet(nq, (16, 16), form="passive").double()
+    q, v = 3 * _rand(256, nq), 3 * _rand(256, nq, seed=1)
+    F = net.force(q, v)
+    L = net.damping_factor(q, v)
+    assert torch.equal(L, torch.tril(L))
+    # F = -L Lᵀ q̇, so q̇ᵀ F = -|Lᵀ q̇|² ≤ 0, with equality only where Lᵀ q̇ = 0
+    w = (L.transpose(-1, -2) @ v.unsqueeze(-1)).squeeze(-1)
+    torch.testing.assert_close((v * F).sum(-1), -(w * w).sum(-1), rtol=1e-12, atol=1e-14)
+    assert bool(((v * F).sum(-1) < 0).all())
+    assert torch.count_nonzero(net.force(q, torch.zeros_like(v))) == 0
+
+
+def test_passive_dissipation_holds_viscous_friction_exactly():
+    """A constant factor L = diag(√b) (zero weights, last bias √b) is viscous friction."""
+    b = torch.tensor([0.5, 0.1], dtype=torch.float64)
+    net = C.DissipationNet(2, (4,), form="passive").double()
+    with torch.no_grad():
+        last = net.net.layers[-1]
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([b[0].sqrt(), 0.0, b[1].sqrt()]))  # rows of tril(2)
+    q, v = _rand(6, 2), _rand(6, 2, seed=1)
+    torch.testing.assert_close(net.force(q, v), -b * v, rtol=1e-14, atol=1e-15)
+    fric = C.JointFriction(b.tolist(), [0.0, 0.0])
+    torch.testing.assert_close(net.force(q, v), fric.force(q, v), rtol=1e-14, atol=1e-15)
+
+
+def test_rest_forms_vanish_at_rest_and_free_forms_do_not():
+    torch.manual_seed(0)
+    q, v, u = _rand(8, 2), _rand(8, 2, seed=1), _rand(8, 1, seed=2)
+    zero_v, zero_u = torch.zeros_like(v), torch.zeros_like(u)
+    rest = C.DissipationNet(2, (8,), form="rest").double()
+    free = C.DissipationNet(2, (8,), form="free").double()
+    assert torch.count_nonzero(rest.force(q, zero_v)) == 0
+    assert torch.count_nonzero(free.force(q, zero_v)) > 0
+    # "rest" is the free network minus its value at rest (same weights, no last bias)
+    with torch.no_grad():
+        for name, a in free.named_parameters():
+            if name in dict(rest.named_parameters()):
+                a.copy_(dict(rest.named_parameters())[name])
+    torch.testing.assert_close(
+        rest.force(q, v), free.force(q, v) - free.force(q, zero_v), rtol=1e-12, atol=1e-14
+    )
+    assert not hasattr(rest.net.layers[-1], "bias") or rest.net.layers[-1].bias is None
+    force = C.ForceNet(2, 1, (8,), vanish_at_rest=True).double()
+    assert torch.count_nonzero(force.force(q, zero_v, zero_u)) == 0
+    assert torch.count_nonzero(force.force(q, zero_v, u)) > 0  # an input acts at rest
+    paper = C.ForceNet(2, 1, (8,)).double()  # the default: the paper's form
+    assert torch.count_nonzero(paper.force(q, zero_v, zero_u)) > 0
+    assert C.DissipationNet(2).form == C.DEFAULT_DISSIPATION_FORM == "free"
+
+
+def test_dissipation_net_rejects_an_unknown_form():
+    with pytest.raises(UnknownNameError, match="passive"):
+        C.DissipationNet(2, form="dissipative")
+    with pytest.raises(StructureError, match="damping matrix"):
+        C.DissipationNet(2, form="rest").damping_factor(_rand(1, 2), _rand(1, 2))
 
 
 def test_control_affine_force_and_force_net_broadcast():

@@ -121,6 +121,10 @@ INPUT = {
 
 DISSIPATION = {
     "net": lambda: C.DissipationNet(2).double(),
+    "net_passive_nq3": lambda: C.DissipationNet(3, (16,), "softplus", form="passive").double(),
+    "net_passive_zero_init": lambda: C.DissipationNet(2, zero_init=True, form="passive").double(),
+    "net_rest": lambda: C.DissipationNet(2, (16,), form="rest").double(),
+    "net_free": lambda: C.DissipationNet(2, (16,), form="free").double(),
     "net_zero_init": lambda: C.DissipationNet(2, zero_init=True).double(),
     "net_periodic": lambda: C.DissipationNet(2, (16,), periodic=(False, True)).double(),
     "friction_fixed": lambda: C.JointFriction([0.5, 0.1], [0.2, 0.05]),
@@ -137,6 +141,7 @@ DISSIPATION = {
 
 FORCE = {
     "force_net": lambda: C.ForceNet(2, 1).double(),
+    "force_net_rest": lambda: C.ForceNet(2, 1, (16,), vanish_at_rest=True).double(),
     "force_net_nu2": lambda: C.ForceNet(3, 2, (16,), "softplus").double(),
     "force_net_periodic": lambda: C.ForceNet(2, 1, (16,), periodic=(True, False)).double(),
     "control_affine_nets": lambda: C.ControlAffineForce(

@@ -212,6 +212,11 @@ def test_saved_weights_rebuild_the_periodic_architecture(tmp_path):
         "furuta", "smmc", 64, 0, 1, n_test=64, progress=False, model_out=w, periodic=True
     )
     assert res["config"]["periodic"] is True
+    assert res["config"]["dissipation_form"] == "free"  # the default, the paper's form
+    other = run_generalization(
+        "furuta", "smmc", 64, 0, 1, n_test=64, progress=False, dissipation_form="passive"
+    )
+    assert other["config"]["dissipation_form"] == "passive"
     sys_ = load("furuta")
     net = load_trained_model("smmc", sys_, w)
     assert net.mass.net.periodic == (True, True)  # cos/sin features, rebuilt from the file
@@ -238,6 +243,20 @@ def test_periodic_models_are_kept_and_reported_apart(tmp_path):
     ]  # fmt: skip
     table = generalization_table(recs)["furuta"]
     assert table["smmc"][256][0] == 2.0 and table["smmc+periodic"][256][0] == 0.1
+    # results written before the dissipation form was recorded are the paper's free F̃ (the
+    # default: labelled as today's), other forms are kept apart
+    old = [{"cell": {"params": {"system": "furuta", "model": m, "n_train": 256, "seed": 0}},
+            "result": {"config": {"model": m}, "metrics": {"test_mse": v}}}
+           for m, v in (("smmc", 3.0), ("bbnn", 6.0))]  # fmt: skip
+    new = {"cell": {"params": {"system": "furuta", "model": "smmc", "n_train": 256, "seed": 0,
+                               "dissipation_form": "passive"}},
+           "result": {"config": {"dissipation_form": "passive"},
+                      "metrics": {"test_mse": 0.3}}}  # fmt: skip
+    table = generalization_table([*old, new])["furuta"]
+    assert table["smmc"][256].median == 3.0 and table["smmc[passive]"][256].median == 0.3
+    assert set(table) == {"smmc", "smmc[passive]", "bbnn"}
+    md = report._fig2_markdown(generalization_table([*old, new]))
+    assert "bbnn / smmc[passive]" in md and "2×" in md and "20×" in md
 
 
 def test_table1_counts_converged_plans_and_labels_the_bigger_bbnn():

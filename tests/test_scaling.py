@@ -133,12 +133,15 @@ def test_known_terms_are_left_alone_and_a_learned_residual_gets_the_unexplained_
     force, which is some 40x larger on the Furuta pendulum."""
     sys_ = hs.systems.load("furuta", "friction")
     ds = sample_transitions(sys_, 256, 0)
-    model = hs.from_urdf(sys_, dissipation="learned")
+    model = hs.from_urdf(sys_, dissipation="learned", dissipation_form="passive")
     q = ds.x[:, :2]
     before = model.mass_matrix(q[:8])
     calibrate(model, ds)
     torch.testing.assert_close(model.mass_matrix(q[:8]), before)
-    out = model.dissipation_term.net.out_scale
+    # the passive friction net -L Lᵀ q̇ scales row i of L by sqrt(τ_i / s_v,i): recover τ
+    rows, cols = torch.tril_indices(2, 2)
+    r = model.dissipation_term.net.out_scale[rows == cols]
+    out = r.pow(2) * ds.x[:, 2:].std(0)
     a = (ds.x_next[:, 2:] - ds.x[:, 2:]) / ds.dt
     full = (model.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1).pow(2).mean(0).sqrt()
     friction = sys_.true_model.dissipation(q, ds.x[:, 2:]).pow(2).mean(0).sqrt()
@@ -156,6 +159,17 @@ def test_fully_learned_force_terms_get_the_whole_force_scale():
     a = (ds.x_next[:, 2:] - ds.x[:, 2:]) / ds.dt
     full = (model.mass_matrix(q) @ a.unsqueeze(-1)).squeeze(-1).pow(2).mean(0).sqrt()
     torch.testing.assert_close(model.dissipation_term.net.out_scale, full, rtol=1e-6, atol=0)
+    # passive F̃ = -L Lᵀ q̇: row i of L scaled by sqrt(τ_i / s_v,i), s_v the velocity std
+    torch.manual_seed(0)
+    passive = hs.build_model("smmc", sys_, dissipation_form="passive")
+    calibrate(passive, ds)
+    rows, _ = torch.tril_indices(2, 2)
+    want = (full / ds.x[:, 2:].std(0)).sqrt()[rows]
+    torch.testing.assert_close(passive.dissipation_term.net.out_scale, want, rtol=1e-6, atol=0)
+    torch.manual_seed(0)  # "rest": a force network, scaled to the force itself
+    rest = hs.build_model("smmc", sys_, dissipation_form="rest")
+    calibrate(rest, ds)
+    torch.testing.assert_close(rest.dissipation_term.net.out_scale, full, rtol=1e-6, atol=0)
 
 
 # ------------------------------------------- a learned mass matrix beside known force terms

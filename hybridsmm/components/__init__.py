@@ -5,7 +5,16 @@
 
 from ._mlp import MLP, periodic_inputs
 from ._sum import TermSum, summed
-from .dissipation import Dissipation, DissipationNet, DissipationSum, JointFriction, ZeroDissipation
+from .dissipation import (
+    DEFAULT_DISSIPATION_FORM,
+    DISSIPATION_FORMS,
+    PASSIVE_ZERO_INIT,
+    Dissipation,
+    DissipationNet,
+    DissipationSum,
+    JointFriction,
+    ZeroDissipation,
+)
 from .force import ControlAffineForce, ForceNet, GeneralizedForce
 from .input_matrix import (
     ConstantInputMatrix,
@@ -54,6 +63,9 @@ __all__ = [
     "InputMatrixSum",
     "Dissipation",
     "DissipationNet",
+    "DISSIPATION_FORMS",
+    "DEFAULT_DISSIPATION_FORM",
+    "PASSIVE_ZERO_INIT",
     "JointFriction",
     "ZeroDissipation",
     "DissipationSum",

@@ -61,6 +61,17 @@ def periodic_inputs(periodic: Sequence[bool] | None, nq: int, extra: int = 0) ->
     return mask + [False] * extra
 
 
+def minus_at_rest(net: nn.Module, z: torch.Tensor, z_rest: torch.Tensor) -> torch.Tensor:
+    r""":math:`f(z) - f(z_0)`: a force network made to vanish at rest, in one forward pass.
+
+    ``z`` holds the inputs and ``z_rest`` the same inputs with the velocities (and, for a
+    general force, the inputs ``u``) set to zero, both ``(..., d)``. The two are evaluated as
+    one stacked batch.
+    """
+    out = net(torch.stack([z, z_rest]))
+    return out[0] - out[1]
+
+
 class MLP(nn.Module):
     """Fully connected network ``in_features -> hidden... -> out_features``.
 
@@ -71,6 +82,9 @@ class MLP(nn.Module):
         activation: one of ``"tanh"`` (default, as in the paper), ``"softplus"``,
             ``"sigmoid"``, ``"relu"``.
         zero_last: initialise the last layer to zero (for residual terms that start at 0).
+        last_bias: give the last layer a bias (False for a network used only through
+            differences :math:`f(x) - f(x_0)`, where a bias cancels and would be trained on
+            round-off alone).
         periodic: optional ``(in_features,)`` mask of inputs that are angles [rad]; each is
             fed to the first layer as :math:`(\\cos x_i, \\sin x_i)`, so the network is
             :math:`2\\pi`-periodic in it (smooth across :math:`\\pm\\pi`, unlike wrapping).
@@ -93,6 +107,7 @@ class MLP(nn.Module):
         activation: str = "tanh",
         zero_last: bool = False,
         periodic: Sequence[bool] | None = None,
+        last_bias: bool = True,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -113,14 +128,16 @@ class MLP(nn.Module):
         self.register_buffer("_lin_idx", torch.tensor(lin, dtype=torch.long), persistent=False)
         self.register_buffer("_per_idx", torch.tensor(per, dtype=torch.long), persistent=False)
         widths = [in_features + n_per, *hidden, out_features]
+        pairs = list(zip(widths[:-1], widths[1:], strict=True))
         self.layers = nn.ModuleList(
-            nn.Linear(a, b) for a, b in zip(widths[:-1], widths[1:], strict=True)
+            nn.Linear(a, b, bias=last_bias or i < len(pairs) - 1) for i, (a, b) in enumerate(pairs)
         )
         self.activation = activation
         self.in_features, self.out_features = in_features, out_features
         if zero_last:
             nn.init.zeros_(self.layers[-1].weight)
-            nn.init.zeros_(self.layers[-1].bias)
+            if last_bias:
+                nn.init.zeros_(self.layers[-1].bias)
         self.register_buffer("in_shift", torch.zeros(in_features))
         self.register_buffer("in_scale", torch.ones(in_features))
         self.register_buffer("out_scale", torch.ones(out_features))

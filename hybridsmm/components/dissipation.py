@@ -13,11 +13,20 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from ..exceptions import NonFiniteError, ShapeError
-from ._mlp import MLP, periodic_inputs
+from ..exceptions import NonFiniteError, ShapeError, StructureError, UnknownNameError
+from ._mlp import MLP, minus_at_rest, periodic_inputs
 from ._sum import TermSum, summed
 
-__all__ = ["Dissipation", "DissipationNet", "JointFriction", "ZeroDissipation", "DissipationSum"]
+__all__ = [
+    "DISSIPATION_FORMS",
+    "DEFAULT_DISSIPATION_FORM",
+    "PASSIVE_ZERO_INIT",
+    "Dissipation",
+    "DissipationNet",
+    "JointFriction",
+    "ZeroDissipation",
+    "DissipationSum",
+]
 
 
 class Dissipation(nn.Module, ABC):
@@ -33,14 +42,58 @@ class Dissipation(nn.Module, ABC):
         return self.force(q, v)
 
 
+#: the last-layer scale of a passive :class:`DissipationNet` built with ``zero_init``, so
+#: that its damping starts at about 1e-4 of its calibrated size, small but off the
+#: stationary point L = 0
+PASSIVE_ZERO_INIT = 1e-2
+
+#: forms of :class:`DissipationNet`
+DISSIPATION_FORMS = ("passive", "rest", "free")
+#: the form every builder uses unless told otherwise
+DEFAULT_DISSIPATION_FORM = "free"
+
+
 class DissipationNet(Dissipation):
-    """Neural :math:`\\tilde F(q, \\dot q) = \\mathrm{MLP}([q, \\dot q])` (paper widths ``(32,)*3``).
+    r"""Neural :math:`\tilde F(q, \dot q)` (paper widths ``(32,)*3``), in one of three forms.
+
+    With :math:`f = \mathrm{MLP}([q, \dot q])`:
+
+    * ``"free"`` (default, the paper's form): :math:`\tilde F = f([q, \dot q])`.
+    * ``"rest"``: :math:`\tilde F = f([q, \dot q]) - f([q, 0])`, any force that vanishes at
+      rest (the last layer has no bias: it would cancel).
+    * ``"passive"``: a learned damping matrix,
+
+      .. math:: \tilde F = -D(q, \dot q)\, \dot q, \qquad D = L L^\top \succeq 0,
+
+      with :math:`L` lower-triangular, its :math:`n_q(n_q+1)/2` entries the outputs of
+      :math:`f`. The force never does positive work, :math:`\dot q^\top \tilde F =
+      -\lVert L^\top \dot q \rVert^2 \le 0`, and vanishes at rest: viscous and (smooth)
+      Coulomb friction, coupled or not, are of this form; energy injected by mistake is not.
+
+    What the free form does on frictionless data: in the fully learned SMM-C with raw
+    angles, trained at the paper's protocol (N = 8192), its network learned gravity in place
+    of the potential on the cart-pole, acrobot and Furuta pendulum, every seed
+    (:math:`M^{-1}\tilde F` and :math:`M^{-1}\nabla V` each wrong by :math:`10^{1}`–
+    :math:`10^{4}` (rad/s²)² in mean square, their sum right to :math:`10^{-2}`–:math:`5`),
+    so the learned :math:`V` is not the potential energy; use ``"rest"`` or ``"passive"``
+    where :math:`V` itself matters (energy-based control). The constrained forms did not
+    lower the one-step test error on every system (see the measured-results page), which
+    is why the paper's form stays the default.
 
     Args:
-        zero_init: start from :math:`\\tilde F = 0` (for a residual on a known term).
+        nq: coordinates.
+        hidden: hidden widths.
+        activation: MLP activation.
+        zero_init: start near :math:`\tilde F = 0` (for a residual on a known term): the last
+            layer is zero (``"passive"``: scaled by :data:`PASSIVE_ZERO_INIT`, as
+            :math:`L = 0` is a stationary point of the loss).
         periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
             as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
             in the paper).
+        form: ``"passive"``, ``"rest"`` or ``"free"`` (see above).
+
+    Raises:
+        UnknownNameError: an unknown ``form``.
     """
 
     def __init__(
@@ -50,21 +103,64 @@ class DissipationNet(Dissipation):
         activation: str = "tanh",
         zero_init: bool = False,
         periodic: Sequence[bool] | None = None,
+        form: str = DEFAULT_DISSIPATION_FORM,
     ):
         super().__init__()
-        self.nq = nq
+        if form not in DISSIPATION_FORMS:
+            raise UnknownNameError(
+                f"unknown dissipation form {form!r}; valid: {list(DISSIPATION_FORMS)}"
+            )
+        self.nq, self.form = nq, form
+        passive = form == "passive"
+        n_out = nq * (nq + 1) // 2 if passive else nq
         self.net = MLP(
             2 * nq,
-            nq,
+            n_out,
             hidden,
             activation,
-            zero_last=zero_init,
+            zero_last=zero_init and not passive,
             periodic=periodic_inputs(periodic, nq, extra=nq),
+            last_bias=form != "rest",  # "rest": the bias cancels in the difference
         )
+        if passive:
+            rows, cols = torch.tril_indices(nq, nq)
+            self.register_buffer("_rows", rows, persistent=False)
+            place = torch.zeros(nq * nq, n_out)  # row-major entries -> (nq, nq), a matmul
+            place[rows * nq + cols, torch.arange(n_out)] = 1.0  # (vmap- and compile-friendly)
+            self.register_buffer("_place", place, persistent=False)
+            if zero_init:
+                with torch.no_grad():
+                    self.net.layers[-1].weight.mul_(PASSIVE_ZERO_INIT)
+                    self.net.layers[-1].bias.mul_(PASSIVE_ZERO_INIT)
+
+    @property
+    def out_rows(self) -> torch.Tensor:
+        """Which coordinate (row of :math:`\tilde F`) each network output belongs to,
+        ``(n_out,)``: the row of its :math:`L` entry (``"passive"``), else the identity."""
+        return self._rows if self.form == "passive" else torch.arange(self.nq)
+
+    def damping_factor(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        r""":math:`L(q, \dot q)` of the ``"passive"`` form, ``(..., nq, nq)`` lower-triangular.
+
+        Raises:
+            StructureError: for the other forms, which have no damping matrix.
+        """
+        if self.form != "passive":
+            raise StructureError(f"a {self.form!r} DissipationNet has no damping matrix")
+        q, v = torch.broadcast_tensors(q, v)
+        e = self.net(torch.cat([q, v], -1))
+        return (e @ self._place.to(e.dtype).T).reshape(*e.shape[:-1], self.nq, self.nq)
 
     def force(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         q, v = torch.broadcast_tensors(q, v)
-        return self.net(torch.cat([q, v], -1))
+        if self.form == "passive":
+            L = self.damping_factor(q, v)
+            w = L.transpose(-1, -2) @ v.unsqueeze(-1)  # L^T q̇
+            return -(L @ w).squeeze(-1)
+        z = torch.cat([q, v], -1)
+        if self.form == "free":
+            return self.net(z)
+        return minus_at_rest(self.net, z, torch.cat([q, torch.zeros_like(v)], -1))
 
 
 def _inv_softplus(x: torch.Tensor) -> torch.Tensor:

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from ..exceptions import ShapeError
-from ._mlp import MLP, periodic_inputs
+from ._mlp import MLP, minus_at_rest, periodic_inputs
 from .dissipation import Dissipation
 from .input_matrix import InputMatrix
 
@@ -33,7 +33,13 @@ class GeneralizedForce(nn.Module, ABC):
 
 
 class ForceNet(GeneralizedForce):
-    r"""Neural :math:`F(q, \dot q, u) = \mathrm{MLP}([q, \dot q, u])` (paper widths ``(32,)*3``).
+    r"""Neural :math:`F(q, \dot q, u)` (paper widths ``(32,)*3``):
+    :math:`F = f([q, \dot q, u])` (the paper's form, default), or with ``vanish_at_rest``
+
+    .. math:: F(q, \dot q, u) = f([q, \dot q, u]) - f([q, 0, 0]), \qquad f = \mathrm{MLP},
+
+    zero at rest and unforced, so that a position-only force (gravity) must be learned by
+    the potential (see :class:`~hybridsmm.components.DissipationNet`).
 
     Args:
         nq: coordinates.
@@ -43,6 +49,7 @@ class ForceNet(GeneralizedForce):
         periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
             as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
             in the paper).
+        vanish_at_rest: subtract :math:`f([q, 0, 0])`.
     """
 
     def __init__(
@@ -52,17 +59,28 @@ class ForceNet(GeneralizedForce):
         hidden: Sequence[int] = (32, 32, 32),
         activation: str = "tanh",
         periodic: Sequence[bool] | None = None,
+        vanish_at_rest: bool = False,
     ):
         super().__init__()
         self.nq, self.nu = nq, nu
+        self.vanish_at_rest = bool(vanish_at_rest)
         self.net = MLP(
-            2 * nq + nu, nq, hidden, activation, periodic=periodic_inputs(periodic, nq, nq + nu)
+            2 * nq + nu,
+            nq,
+            hidden,
+            activation,
+            periodic=periodic_inputs(periodic, nq, nq + nu),
+            last_bias=not self.vanish_at_rest,
         )
 
     def force(self, q, v, u):
         batch = torch.broadcast_shapes(q.shape[:-1], v.shape[:-1], u.shape[:-1])
         parts = [t.expand(*batch, t.shape[-1]) for t in (q, v, u)]
-        return self.net(torch.cat(parts, -1))
+        z = torch.cat(parts, -1)
+        if not self.vanish_at_rest:
+            return self.net(z)
+        rest = torch.cat([parts[0], torch.zeros_like(parts[1]), torch.zeros_like(parts[2])], -1)
+        return minus_at_rest(self.net, z, rest)
 
 
 class ControlAffineForce(GeneralizedForce):

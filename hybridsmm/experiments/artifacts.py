@@ -29,7 +29,8 @@ from typing import Any, Protocol
 
 import torch
 
-from ..builders import build_model
+from ..builders import build_model, dissipation_form_of
+from ..components import DEFAULT_DISSIPATION_FORM, DISSIPATION_FORMS
 from ..exceptions import CheckpointError, DataError, HybridSMMError
 from ..io import atomic_write, remove_stale_temporaries
 
@@ -70,10 +71,14 @@ def model_weights_path(
     periodic: bool = False,
     *,
     variant: str = "paper",
+    dissipation_form: str | None = None,
 ) -> Path:
-    """Where the sweep keeps a trained model's weights (periodic-input models and
-    variants other than the paper's apart: ``models/<system>[_<variant>]_<model>...``)."""
+    """Where the sweep keeps a trained model's weights (periodic-input models, variants
+    other than the paper's and dissipation forms other than the default apart:
+    ``models/<system>[_<variant>]_<model>[_periodic][_<form>]...``)."""
     kind = f"{model}_periodic" if periodic else model
+    if dissipation_form not in (None, DEFAULT_DISSIPATION_FORM):
+        kind = f"{kind}_{dissipation_form}"
     name = system if variant == "paper" else f"{system}_{variant}"
     return Path(results_dir) / "models" / f"{name}_{kind}_{int(n_train)}_{int(seed)}.pt"
 
@@ -110,6 +115,9 @@ def save_trained_model(
         ``path``.
     """
     build: dict[str, Any] = {"kind": kind, "periodic": bool(periodic)}
+    form = dissipation_form_of(model)
+    if form is not None:
+        build["dissipation_form"] = form
     if hidden is not None:
         build["hidden"] = [int(h) for h in hidden]
     trained_on = {"system": system.name, "variant": system.variant, **_layout(system)}
@@ -142,8 +150,10 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
     """Build a model of ``kind`` for ``system`` and load weights saved by
     :func:`save_trained_model`.
 
-    The architecture saved with the weights (widths, ``periodic``) is rebuilt; files
-    without it are the default architecture. The file must record what it was trained on
+    The architecture saved with the weights (widths, ``periodic``, the form of a learned
+    :math:`\\tilde F`) is rebuilt; files without it are the default architecture, except
+    that files without a recorded form hold the paper's free :math:`\\tilde F` (they were
+    written before the form existed). The file must record what it was trained on
     (system, variant, state layout), and that must match ``system``.
 
     Args:
@@ -196,11 +206,16 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
         or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in hidden)
     ):
         raise CheckpointError(f"weights in {path} have malformed hidden widths {hidden!r}")
+    # files written before the form was recorded hold the paper's free F̃ (or F)
+    form = build.get("dissipation_form", "free")
+    if form not in DISSIPATION_FORMS:
+        raise CheckpointError(f"weights in {path} have an unknown dissipation form {form!r}")
     model = build_model(
         kind,
         system,
         hidden=tuple(hidden) if hidden else None,
         periodic=saved_periodic,
+        dissipation_form=form,
     )
     state = blob.get("model", blob) if isinstance(blob, dict) else blob
     if isinstance(state, dict) and "model_state" in state:

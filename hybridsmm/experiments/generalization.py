@@ -29,7 +29,8 @@ from typing import Any
 
 import torch
 
-from ..builders import build_model
+from ..builders import build_model, dissipation_form_of
+from ..components import DEFAULT_DISSIPATION_FORM
 from ..data import paper_test_set, sample_transitions, train_val_split
 from ..exceptions import DataError
 from ..metrics import evaluate_model
@@ -64,6 +65,7 @@ def run_generalization(
     keep_history: bool = True,
     model_out: str | os.PathLike | None = None,
     periodic: bool = False,
+    dissipation_form: str = DEFAULT_DISSIPATION_FORM,
     **config: Any,
 ) -> dict:
     """Train one model and evaluate it on the paper's test set.
@@ -86,6 +88,8 @@ def run_generalization(
             :func:`~hybridsmm.experiments.artifacts.load_trained_model`).
         periodic: networks see angles as ``(cos q, sin q)`` (see
             :func:`hybridsmm.builders.smmc`; the paper: raw angles).
+        dissipation_form: form of a learned :math:`\\tilde F` (``"passive"``, ``"rest"``,
+            ``"free"``: the paper's; see :class:`~hybridsmm.components.DissipationNet`).
         **config: further :class:`~hybridsmm.training.TrainingConfig` fields.
 
     Returns:
@@ -106,6 +110,7 @@ def run_generalization(
         progress,
         periodic,
         config,
+        dissipation_form,
     )
     res = Trainer(job["net"], job["cfg"]).fit(job["train"], job["val"])
     return _report(job, res, keep_history, model_out)
@@ -127,6 +132,7 @@ def run_generalization_batch(
     keep_history: bool = True,
     model_outs: Sequence[str | os.PathLike | None] | None = None,
     periodic: bool = False,
+    dissipation_form: str = DEFAULT_DISSIPATION_FORM,
     **config: Any,
 ) -> list[dict]:
     """:func:`run_generalization` for several seeds at once, trained as one vectorised
@@ -158,6 +164,7 @@ def run_generalization_batch(
             progress,
             periodic,
             config,
+            dissipation_form,
         )
         for seed in seeds
     ]
@@ -186,6 +193,7 @@ def _prepare(
     progress,
     periodic,
     config,
+    dissipation_form=DEFAULT_DISSIPATION_FORM,
 ) -> dict:
     t0 = time.perf_counter()
     sys_ = load_system(system, variant=variant)
@@ -194,7 +202,9 @@ def _prepare(
     test = paper_test_set(sys_, n_test)
     t_data = time.perf_counter() - t0
     torch.manual_seed(seed)
-    net = build_model(model, sys_, hidden=hidden, periodic=periodic)
+    net = build_model(
+        model, sys_, hidden=hidden, periodic=periodic, dissipation_form=dissipation_form
+    )
     cfg = TrainingConfig(epochs=epochs, patience=patience, seed=seed, progress=progress, **config)
     return {
         "t0": t0,
@@ -257,6 +267,8 @@ def _report(job: dict, res, keep_history: bool, model_out, batch: int = 1) -> di
             "patience": job["patience"],
             "hidden": list(hidden) if hidden is not None else None,
             "periodic": bool(job["periodic"]),
+            # the form the model has (None: no learned F̃, e.g. a BBNN)
+            "dissipation_form": dissipation_form_of(net),
             "training": cfg.to_dict(),
         },
         "metrics": {"test_mse": metrics["mse"], **metrics},
@@ -293,6 +305,7 @@ def run_cell(
         seed,
         kwargs.get("periodic", False),
         variant=kwargs.get("variant", "paper"),
+        dissipation_form=kwargs.get("dissipation_form"),
     )
     kwargs.setdefault("progress", False)
     return run_generalization(
@@ -319,6 +332,7 @@ def run_cells(params: Sequence[dict], results_dir: str = "results") -> list[dict
             s,
             kw.get("periodic", False),
             variant=kw.get("variant", "paper"),
+            dissipation_form=kw.get("dissipation_form"),
         )
         for s in seeds
     ]

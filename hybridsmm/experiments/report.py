@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..components import DEFAULT_DISSIPATION_FORM
 from ..exceptions import DataError
 from ..io import atomic_write
 from ..plotting import save as save_png
@@ -34,6 +35,7 @@ __all__ = [
     "PAPER_MIN_RATIO",
     "table1_markdown",
     "model_label",
+    "record_form",
     "write_report",
     "PAPER_TABLE1",
 ]
@@ -59,10 +61,32 @@ def load_records(results_dir: str | os.PathLike, kind: str) -> list[dict[str, An
     return ResultStore(results_dir).records(kind)
 
 
-def model_label(params: dict) -> str:
-    """Model label of a record: the kind, ``+periodic`` for periodic angle inputs."""
+#: kinds whose learned non-conservative force has a form (records written before the form
+#: was recorded hold the paper's ``"free"`` one)
+_FORM_KINDS = ("smmc", "smm", "prior", "prior_physical")
+
+
+def record_form(record: dict) -> str | None:
+    """The dissipation form of a record's model: the cell's parameter, else the result's
+    record of it, else ``"free"`` for a kind with a learned force in a result written
+    before the form existed (``None``: no learned force, or a record without a config)."""
+    p = record_params(record)
+    if "dissipation_form" in p:
+        return p["dissipation_form"]
+    config = record.get("result", record).get("config")
+    if not isinstance(config, dict):  # no record of the model at all: nothing to say
+        return None
+    if "dissipation_form" in config:
+        return config["dissipation_form"]
+    return "free" if p.get("model") in _FORM_KINDS else None
+
+
+def model_label(params: dict, form: str | None = None) -> str:
+    """Model label of a record: the kind, ``+periodic`` for periodic angle inputs,
+    ``[<form>]`` for a dissipation form other than the default (see :func:`record_form`)."""
     model = params.get("model", "?")
-    return f"{model}+periodic" if params.get("periodic") else model
+    label = f"{model}+periodic" if params.get("periodic") else model
+    return label if form in (None, DEFAULT_DISSIPATION_FORM) else f"{label}[{form}]"
 
 
 class SeedStats(NamedTuple):
@@ -129,7 +153,9 @@ def generalization_table(
         value = record_value(rec, metric)
         if value is None or not {"system", "model", "n_train"} <= p.keys():
             continue
-        acc[_panel(p)][model_label(p)][int(p["n_train"])][p.get("seed", f"#{i}")] = value
+        acc[_panel(p)][model_label(p, record_form(rec))][int(p["n_train"])][
+            p.get("seed", f"#{i}")
+        ] = value
     return {
         s: {
             m: {n: _stats(list(v.values()), list(v)) for n, v in sorted(by_n.items())}
@@ -154,7 +180,7 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
     common = max(set(sizes), key=sizes.count) if sizes else 0
     for rec in records:
         p = record_params(rec)
-        label = model_label(p)
+        label = model_label(p, record_form(rec))
         n = int(p.get("n_train", 0) or 0)
         if label not in ("true",) and n and n != common:
             label = f"{label}-{n}"
@@ -172,6 +198,16 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
         s: {m: {k: _stats(v) for k, v in d.items()} for m, d in models.items()}
         for s, models in acc.items()
     }
+
+
+def _kind_of(label: str) -> str:
+    """The model kind of a :func:`model_label`."""
+    return label.split("+")[0].split("[")[0]
+
+
+def _bbnn_of(label: str) -> str:
+    """The BBNN label with the angle inputs of ``label``."""
+    return "bbnn+periodic" if "+periodic" in label else "bbnn"
 
 
 #: one colour per model kind in every panel (periodic variants dashed, same colour)
@@ -216,9 +252,8 @@ def plot_fig2(
             med = np.array([by_n[n].median for n in ns])
             lo = np.array([by_n[n].lo for n in ns])
             hi = np.array([by_n[n].hi for n in ns])
-            base = model.split("+")[0]
-            color = _MODEL_COLORS.get(base, None)
-            style = "s--" if model.endswith("+periodic") else "o-"
+            color = _MODEL_COLORS.get(_kind_of(model), None)
+            style = "s--" if "+periodic" in model else "o-"
             (line,) = ax.plot(ns, med, style, color=color, label=model)
             ax.errorbar(ns, med, yerr=[med - lo, hi - med], fmt="none", ecolor=line.get_color(),
                         capsize=3, alpha=0.7)  # fmt: skip
@@ -254,18 +289,20 @@ def _fmt_seeds(stat: SeedStats | None) -> str:
 def table1_markdown(sw: dict) -> str:
     """Table 1 in Markdown, our J^π (mean ± std, median and seed count) beside the paper's,
     then final distances and how many SQP runs converged (``sw``: :func:`swingup_table`)."""
-    cols = ["smmc", "bbnn", "bbnn-32768", "true"]
+    paper_cols = ["smmc", "bbnn", "bbnn-32768", "true"]
+    # other models measured (e.g. another dissipation form) get columns of their own
+    cols = paper_cols + sorted({m for by in sw.values() for m in by} - set(paper_cols))
     lines = [
         "| system | "
         + " | ".join(f"{c} (ours)" for c in cols)
         + " | "
-        + " | ".join(f"{c} (paper)" for c in cols)
+        + " | ".join(f"{c} (paper)" for c in paper_cols)
         + " |",
-        "|---" * (1 + 2 * len(cols)) + "|",
+        "|---" * (1 + len(cols) + len(paper_cols)) + "|",
     ]
     for s in sorted(set(sw) | set(PAPER_TABLE1)):
         ours = [_fmt_seeds(sw.get(s, {}).get(c, {}).get("J")) for c in cols]
-        paper = [_fmt(PAPER_TABLE1.get(s, {}).get(c)) for c in cols]
+        paper = [_fmt(PAPER_TABLE1.get(s, {}).get(c)) for c in paper_cols]
         lines.append(f"| {s} | " + " | ".join(ours) + " | " + " | ".join(paper) + " |")
     # what the authors' code scored, and whether the planner converged on the model
     lines += [
@@ -293,8 +330,9 @@ def _fig2_markdown(gen: dict) -> str:
     lines = []
     for s in sorted(gen):
         models = sorted(gen[s])
-        pairs = [(b, c) for b, c in (("bbnn", "smmc"), ("bbnn+periodic", "smmc+periodic"))
-                 if b in gen[s] and c in gen[s]]  # fmt: skip
+        # each SMM-C (any angle input, any dissipation form) against the BBNN of its inputs
+        pairs = [(_bbnn_of(c), c) for c in models
+                 if _kind_of(c) == "smmc" and _bbnn_of(c) in gen[s]]  # fmt: skip
         sizes = sorted({n for m in models for n in gen[s][m]})
         head = [*models, *(f"{b} / {c}" for b, c in pairs)]
         lines += [

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from .. import protocol
+from ..builders import dissipation_form_of
 from ..exceptions import CheckpointError, InvalidValueError, UnknownNameError
 from ..integrators import RK4
 from ..systems import load as load_system
@@ -169,6 +170,8 @@ def run_swingup(
             "switch_radius": switch_radius,
             "metric": metric,
             "max_iterations": max_iterations,
+            # the planning model's learned-F̃ form (None: none, e.g. the true model)
+            "dissipation_form": dissipation_form_of(net),
         },
         "J": None if best is None else best.cost,
         "final_distance": None if best is None else best.final_distance,
@@ -267,18 +270,26 @@ def run_cell(
     method: str = "rk4_shooting",
     periodic: bool = False,
     variant: str = "paper",
+    dissipation_form: str | None = None,
     **kwargs: Any,
 ) -> dict:
     """Sweep cell: swing-up with a model trained by the generalization cell of the same
     ``(system, model, n_train, seed)`` (trained here first if its weights are missing;
-    ``periodic`` is then the architecture option of
-    :func:`~hybridsmm.experiments.run_generalization`)."""
+    ``periodic`` and ``dissipation_form`` (``None``: the default) are then the architecture
+    options of :func:`~hybridsmm.experiments.run_generalization`)."""
     from .generalization import run_generalization
 
     checkpoint = net = None
     if model != "true":
         checkpoint = model_weights_path(
-            results_dir, system, model, n_train, seed, periodic, variant=variant
+            results_dir,
+            system,
+            model,
+            n_train,
+            seed,
+            periodic,
+            variant=variant,
+            dissipation_form=dissipation_form,
         )
         if not checkpoint.is_file():
             _log.info("no weights at %s: training %s first", checkpoint, model)
@@ -294,6 +305,7 @@ def run_cell(
                 model_out=str(checkpoint),
                 periodic=periodic,
                 variant=variant,
+                **({} if dissipation_form is None else {"dissipation_form": dissipation_form}),
             )
         # loaded (and checked against the cell's architecture) before any planning
         net = load_trained_model(

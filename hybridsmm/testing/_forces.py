@@ -7,13 +7,15 @@ from collections.abc import Sequence
 
 import torch
 
-from ..components import JointFriction, ZeroDissipation
+from ..components import DissipationNet, JointFriction, ZeroDissipation
 from ._context import BATCH_SHAPES, _Ctx, _dims, _other_dtype, _weights
 
 
 def _is_passive(component) -> bool:
     if isinstance(component, JointFriction | ZeroDissipation):
         return True
+    if isinstance(component, DissipationNet):
+        return component.form == "passive"
     terms = getattr(component, "terms", None)
     return terms is not None and all(_is_passive(t) for t in terms)
 
@@ -33,8 +35,8 @@ def check_dissipation(
 
     Checks shapes and batch consistency, Jacobians w.r.t. ``q`` and ``q̇`` against finite
     differences, gradient flow and dtype. When ``passive`` (default: for
-    :class:`~hybridsmm.components.JointFriction`, :class:`~hybridsmm.components.ZeroDissipation`
-    and sums of them) also passivity :math:`\dot q^\top \tilde F \le 0` (the term never adds
+    :class:`~hybridsmm.components.JointFriction`, :class:`~hybridsmm.components.ZeroDissipation`,
+    a ``"passive"`` :class:`~hybridsmm.components.DissipationNet` and sums of them) also passivity :math:`\dot q^\top \tilde F \le 0` (the term never adds
     energy); for ``JointFriction`` the coefficients are non-negative, and stay so when the
     raw learnable parameters are pushed negative. Other arguments as in :func:`check_mass_matrix`.
     """
