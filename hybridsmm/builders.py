@@ -43,7 +43,6 @@ from collections.abc import Callable, Sequence
 
 from .components import (
     DEFAULT_DISSIPATION_FORM,
-    DISSIPATION_FORMS,
     ArmatureMassMatrix,
     CholeskyMassMatrixNet,
     DissipationNet,
@@ -61,6 +60,7 @@ from .components import (
     PotentialSum,
     ZeroDissipation,
     ZeroPotential,
+    check_dissipation_form,
 )
 from .components.physical import InertialParameters, PhysicalMassMatrix, PhysicalPotential
 from .exceptions import InvalidValueError, ShapeError, UnknownNameError
@@ -143,7 +143,7 @@ def smm(
     input cannot be passive) :math:`F = f([q, \\dot q, u]) - f([q, 0, 0])`, zero at rest and
     unforced (:class:`~hybridsmm.components.ForceNet`).
     """
-    _check_form(dissipation_form)
+    check_dissipation_form(dissipation_form)
     per = _periodic(periodic, angle_mask, nq)
     return StructuredMechanicalModel(
         CholeskyMassMatrixNet(nq, hidden, activation, periodic=per),
@@ -166,13 +166,6 @@ def bbnn(
     """The paper's black-box network (float64); ``periodic`` as in :func:`smmc`."""
     per = _periodic(periodic, angle_mask, nq)
     return BlackBoxModel(nq, nu, hidden, activation, angle_mask=angle_mask, periodic=per).double()
-
-
-def _check_form(form: str) -> None:
-    if form not in DISSIPATION_FORMS:
-        raise UnknownNameError(
-            f"unknown dissipation form {form!r}; valid: {list(DISSIPATION_FORMS)}"
-        )
 
 
 def dissipation_form_of(model) -> str | None:
@@ -264,7 +257,7 @@ def from_urdf(
     robot, nq, nu = system.robot, system.nq, system.nu
     h = tuple(hidden) if hidden is not None else paper_widths(system.name)[0]
     per = _periodic(periodic, system.angle_mask, nq)
-    _check_form(dissipation_form)
+    check_dissipation_form(dissipation_form)
     form = dissipation_form
     # a correction to a known friction may have either sign: not passive itself (the sum
     # should be), so it vanishes at rest and starts at exactly zero
@@ -413,7 +406,7 @@ def build_model(
     nq, nu, mask = system.nq, system.nu, system.angle_mask
     if kind == "bbnn":
         return bbnn(nq, nu, hidden or bb_w, angle_mask=mask, periodic=periodic)
-    _check_form(dissipation_form)
+    check_dissipation_form(dissipation_form)
     form = {"angle_mask": mask, "periodic": periodic, "dissipation_form": dissipation_form}
     if kind == "smmc":
         return smmc(nq, nu, hidden or smm_w, **form)

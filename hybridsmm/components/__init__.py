@@ -14,6 +14,7 @@ from .dissipation import (
     DissipationSum,
     JointFriction,
     ZeroDissipation,
+    check_dissipation_form,
 )
 from .force import ControlAffineForce, ForceNet, GeneralizedForce
 from .input_matrix import (
@@ -66,6 +67,7 @@ __all__ = [
     "DISSIPATION_FORMS",
     "DEFAULT_DISSIPATION_FORM",
     "PASSIVE_ZERO_INIT",
+    "check_dissipation_form",
     "JointFriction",
     "ZeroDissipation",
     "DissipationSum",

@@ -21,6 +21,7 @@ __all__ = [
     "DISSIPATION_FORMS",
     "DEFAULT_DISSIPATION_FORM",
     "PASSIVE_ZERO_INIT",
+    "check_dissipation_form",
     "Dissipation",
     "DissipationNet",
     "JointFriction",
@@ -51,6 +52,18 @@ PASSIVE_ZERO_INIT = 1e-2
 DISSIPATION_FORMS = ("passive", "rest", "free")
 #: the form every builder uses unless told otherwise
 DEFAULT_DISSIPATION_FORM = "free"
+
+
+def check_dissipation_form(form: str) -> None:
+    """Refuse a name that is not one of :data:`DISSIPATION_FORMS`.
+
+    Raises:
+        UnknownNameError: an unknown ``form``, listing the valid ones.
+    """
+    if form not in DISSIPATION_FORMS:
+        raise UnknownNameError(
+            f"unknown dissipation form {form!r}; valid: {list(DISSIPATION_FORMS)}"
+        )
 
 
 class DissipationNet(Dissipation):
@@ -106,10 +119,7 @@ class DissipationNet(Dissipation):
         form: str = DEFAULT_DISSIPATION_FORM,
     ):
         super().__init__()
-        if form not in DISSIPATION_FORMS:
-            raise UnknownNameError(
-                f"unknown dissipation form {form!r}; valid: {list(DISSIPATION_FORMS)}"
-            )
+        check_dissipation_form(form)
         self.nq, self.form = nq, form
         passive = form == "passive"
         n_out = nq * (nq + 1) // 2 if passive else nq
@@ -147,17 +157,20 @@ class DissipationNet(Dissipation):
         """
         if self.form != "passive":
             raise StructureError(f"a {self.form!r} DissipationNet has no damping matrix")
-        q, v = torch.broadcast_tensors(q, v)
-        e = self.net(torch.cat([q, v], -1))
+        return self._factor(torch.cat(torch.broadcast_tensors(q, v), -1))
+
+    def _factor(self, z: torch.Tensor) -> torch.Tensor:
+        """:math:`L` from the network's inputs ``z = [q, q̇]``."""
+        e = self.net(z)
         return (e @ self._place.to(e.dtype).T).reshape(*e.shape[:-1], self.nq, self.nq)
 
     def force(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         q, v = torch.broadcast_tensors(q, v)
+        z = torch.cat([q, v], -1)
         if self.form == "passive":
-            L = self.damping_factor(q, v)
+            L = self._factor(z)
             w = L.transpose(-1, -2) @ v.unsqueeze(-1)  # L^T q̇
             return -(L @ w).squeeze(-1)
-        z = torch.cat([q, v], -1)
         if self.form == "free":
             return self.net(z)
         return minus_at_rest(self.net, z, torch.cat([q, torch.zeros_like(v)], -1))

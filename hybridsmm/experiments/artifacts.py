@@ -30,8 +30,8 @@ from typing import Any, Protocol
 import torch
 
 from ..builders import build_model, dissipation_form_of
-from ..components import DEFAULT_DISSIPATION_FORM, DISSIPATION_FORMS
-from ..exceptions import CheckpointError, DataError, HybridSMMError
+from ..components import DEFAULT_DISSIPATION_FORM, check_dissipation_form
+from ..exceptions import CheckpointError, DataError, HybridSMMError, UnknownNameError
 from ..io import atomic_write, remove_stale_temporaries
 
 __all__ = [
@@ -208,8 +208,10 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
         raise CheckpointError(f"weights in {path} have malformed hidden widths {hidden!r}")
     # files written before the form was recorded hold the paper's free F̃ (or F)
     form = build.get("dissipation_form", "free")
-    if form not in DISSIPATION_FORMS:
-        raise CheckpointError(f"weights in {path} have an unknown dissipation form {form!r}")
+    try:
+        check_dissipation_form(form)
+    except UnknownNameError as err:
+        raise CheckpointError(f"weights in {path} have an {err}") from err
     model = build_model(
         kind,
         system,

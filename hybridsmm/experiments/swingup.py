@@ -32,6 +32,7 @@ import torch
 
 from .. import protocol
 from ..builders import dissipation_form_of
+from ..components import DEFAULT_DISSIPATION_FORM
 from ..exceptions import CheckpointError, InvalidValueError, UnknownNameError
 from ..integrators import RK4
 from ..systems import load as load_system
@@ -270,12 +271,12 @@ def run_cell(
     method: str = "rk4_shooting",
     periodic: bool = False,
     variant: str = "paper",
-    dissipation_form: str | None = None,
+    dissipation_form: str = DEFAULT_DISSIPATION_FORM,
     **kwargs: Any,
 ) -> dict:
     """Sweep cell: swing-up with a model trained by the generalization cell of the same
     ``(system, model, n_train, seed)`` (trained here first if its weights are missing;
-    ``periodic`` and ``dissipation_form`` (``None``: the default) are then the architecture
+    ``periodic`` and ``dissipation_form`` are then the architecture
     options of :func:`~hybridsmm.experiments.run_generalization`)."""
     from .generalization import run_generalization
 
@@ -305,7 +306,7 @@ def run_cell(
                 model_out=str(checkpoint),
                 periodic=periodic,
                 variant=variant,
-                **({} if dissipation_form is None else {"dissipation_form": dissipation_form}),
+                dissipation_form=dissipation_form,
             )
         # loaded (and checked against the cell's architecture) before any planning
         net = load_trained_model(

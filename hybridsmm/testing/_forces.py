@@ -36,8 +36,8 @@ def check_dissipation(
     Checks shapes and batch consistency, Jacobians w.r.t. ``q`` and ``q̇`` against finite
     differences, gradient flow and dtype. When ``passive`` (default: for
     :class:`~hybridsmm.components.JointFriction`, :class:`~hybridsmm.components.ZeroDissipation`,
-    a ``"passive"`` :class:`~hybridsmm.components.DissipationNet` and sums of them) also passivity :math:`\dot q^\top \tilde F \le 0` (the term never adds
-    energy); for ``JointFriction`` the coefficients are non-negative, and stay so when the
+    a ``"passive"`` :class:`~hybridsmm.components.DissipationNet` and sums of them) also
+    passivity :math:`\dot q^\top \tilde F \le 0` (the term never adds energy); for ``JointFriction`` the coefficients are non-negative, and stay so when the
     raw learnable parameters are pushed negative. Other arguments as in :func:`check_mass_matrix`.
     """
     nq = _dims(component, nq)
