@@ -76,6 +76,7 @@ __all__ = [
     "from_urdf",
     "build_model",
     "dissipation_form_of",
+    "LEARNED_FORCE_KINDS",
     "MODEL_KINDS",
 ]
 
@@ -373,6 +374,10 @@ MODEL_KINDS = {
     "prior_physical": "URDF M, V with learnable inertial parameters, known B, learned dissipation",
     "true": "the true system (Pinocchio dynamics + URDF friction), nothing learned",
 }
+
+#: kinds of :data:`MODEL_KINDS` with a learned non-conservative force, whose
+#: ``dissipation_form`` applies (see :func:`dissipation_form_of`)
+LEARNED_FORCE_KINDS = frozenset({"smmc", "smm", "prior", "prior_physical"})
 
 
 def build_model(

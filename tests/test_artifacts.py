@@ -129,3 +129,15 @@ def test_save_and_load_results(tmp_path):
     with pytest.raises(DataError, match="cannot read"):
         artifacts.load_results([tmp_path / "missing.json"])
     assert artifacts.record_value(res, "J") is None
+
+
+def test_learned_force_kinds_are_the_kinds_that_take_a_dissipation_form():
+    """The report reads old records of these kinds as the paper's form, so the marker must
+    name exactly the kinds whose built model has a learned force with that form."""
+    from hybridsmm.builders import LEARNED_FORCE_KINDS, MODEL_KINDS
+
+    cartpole = load("cartpole")
+    for kind in MODEL_KINDS:
+        model = build_model(kind, cartpole, dissipation_form="rest")
+        want = "rest" if kind in LEARNED_FORCE_KINDS else None
+        assert dissipation_form_of(model) == want, kind

@@ -19,6 +19,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from ..builders import LEARNED_FORCE_KINDS
 from ..components import DEFAULT_DISSIPATION_FORM
 from ..exceptions import DataError
 from ..io import atomic_write
@@ -61,11 +62,6 @@ def load_records(results_dir: str | os.PathLike, kind: str) -> list[dict[str, An
     return ResultStore(results_dir).records(kind)
 
 
-#: kinds whose learned non-conservative force has a form (records written before the form
-#: was recorded hold the paper's ``"free"`` one)
-_FORM_KINDS = ("smmc", "smm", "prior", "prior_physical")
-
-
 def record_form(record: dict) -> str | None:
     """The dissipation form of a record's model: the cell's parameter, else the result's
     record of it, else ``"free"`` for a kind with a learned force in a result written
@@ -78,7 +74,7 @@ def record_form(record: dict) -> str | None:
         return None
     if "dissipation_form" in config:
         return config["dissipation_form"]
-    return "free" if p.get("model") in _FORM_KINDS else None
+    return "free" if p.get("model") in LEARNED_FORCE_KINDS else None
 
 
 def model_label(params: dict, form: str | None = None) -> str:
