@@ -8,7 +8,12 @@ import json
 import pytest
 import torch
 
-from hybridsmm.builders import build_model, dissipation_form_of
+from hybridsmm.builders import (
+    LEARNED_FORCE_KINDS,
+    MODEL_KINDS,
+    build_model,
+    dissipation_form_of,
+)
 from hybridsmm.exceptions import CheckpointError, DataError, HybridSMMError
 from hybridsmm.experiments import artifacts
 from hybridsmm.experiments.sweep import Cell
@@ -134,8 +139,6 @@ def test_save_and_load_results(tmp_path):
 def test_learned_force_kinds_are_the_kinds_that_take_a_dissipation_form():
     """The report reads old records of these kinds as the paper's form, so the marker must
     name exactly the kinds whose built model has a learned force with that form."""
-    from hybridsmm.builders import LEARNED_FORCE_KINDS, MODEL_KINDS
-
     cartpole = load("cartpole")
     for kind in MODEL_KINDS:
         model = build_model(kind, cartpole, dissipation_form="rest")
