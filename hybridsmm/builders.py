@@ -76,9 +76,20 @@ __all__ = [
     "from_urdf",
     "build_model",
     "dissipation_form_of",
+    "qnet_of",
+    "check_qnet",
+    "QNETS",
+    "DEFAULT_QNET",
     "LEARNED_FORCE_KINDS",
     "MODEL_KINDS",
 ]
+
+
+#: The choices of a fully learned SMM-C's configuration networks (M, V, B of q),
+#: ``"sin"`` (default) or ``"paper"`` (the paper's tanh MLPs of all of q); see :func:`smmc`
+QNETS = ("sin", "paper")
+#: the default of :data:`QNETS`
+DEFAULT_QNET = "sin"
 
 
 def smmc(
@@ -89,8 +100,30 @@ def smmc(
     angle_mask: Sequence[bool] | None = None,
     periodic: bool = False,
     dissipation_form: str = DEFAULT_DISSIPATION_FORM,
+    base_mask: Sequence[bool] | None = None,
+    qnet: str = DEFAULT_QNET,
 ) -> StructuredMechanicalModel:
     """Fully black-box SMM-C: Cholesky-net ``M``, MLP ``V``, MLP ``B``, MLP ``F̃`` (float64).
+
+    Configuration networks (``qnet``). With ``"sin"`` (default), the networks of :math:`q`
+    alone (:math:`M`, :math:`V`, :math:`B`) start with a sinusoidal layer
+    :math:`\\sin(W q + b)` when they see raw angles, and the mass network leaves out the
+    coordinates of ``base_mask``:
+
+    * a robot's :math:`M(q)` and :math:`V(q)` are trigonometric in its joint angles, which
+      a tanh network of raw angles over the paper's :math:`[-2\\pi, 2\\pi]` fits only slowly
+      (two periods of :math:`\\cos q`, and their derivatives for the Coriolis term); a
+      sinusoidal layer holds them in a few units. Its weights on the angles are kept per
+      radian (``MLP(radians=...)``), so the initial frequencies are PyTorch's default
+      initialisation per radian, of order one, whatever the spread of the data. It learns
+      its frequencies: the network is not made periodic (that is ``periodic=True``);
+    * the mass matrix of a fixed-base tree does not depend on the joints attached to the
+      world (:attr:`~hybridsmm.systems.System.base_joint_mask`, which :func:`build_model`
+      passes): moving one moves everything it carries rigidly. A network of all of
+      :math:`q` has to learn that; this one has it exactly.
+
+    ``"paper"`` is the paper's: tanh MLPs of all of :math:`q`. The measured effect is on
+    the docs' results page.
 
     Initialisation: :math:`L(q) \\approx 10 I` (``diag_init=10``, the positive-definite
     counterpart of the authors' ``+10`` on the raw diagonal) and :math:`\\tilde F = 0`
@@ -115,12 +148,32 @@ def smmc(
             :math:`\\mathrm{MLP}([q, \\dot q])`), ``"rest"`` (zero at rest) or ``"passive"``
             (:math:`-D(q, \\dot q)\\dot q`, :math:`D \\succeq 0`); see
             :class:`~hybridsmm.components.DissipationNet`.
+        base_mask: ``(nq,)`` True for coordinates the mass matrix does not depend on (used
+            with ``qnet="sin"``; ``None``: none known).
+        qnet: ``"sin"`` or ``"paper"``, see above.
+
+    Raises:
+        UnknownNameError: an unknown ``qnet``.
+        ShapeError: a ``base_mask`` or ``angle_mask`` of the wrong size.
     """
+    check_qnet(qnet)
     per = _periodic(periodic, angle_mask, nq)
+    q_kw: dict = {"periodic": per}
+    invariant = None
+    if qnet == "sin":
+        if base_mask is not None:
+            invariant = [bool(b) for b in base_mask]
+            if len(invariant) != nq:
+                raise ShapeError(f"base_mask has {len(invariant)} entries for nq={nq}")
+        if per is None:  # raw angles: a sinusoidal first layer, its angle weights per radian
+            rad = [False] * nq if angle_mask is None else [bool(a) for a in angle_mask]
+            if len(rad) != nq:
+                raise ShapeError(f"angle_mask has {len(rad)} entries for nq={nq}")
+            q_kw.update(first_activation="sin", radians=rad)
     return StructuredMechanicalModel(
-        CholeskyMassMatrixNet(nq, hidden, activation, diag_init=10.0, periodic=per),
-        PotentialNet(nq, hidden, activation, periodic=per),
-        input_matrix=InputMatrixNet(nq, nu, hidden, activation, periodic=per),
+        CholeskyMassMatrixNet(nq, hidden, activation, diag_init=10.0, invariant=invariant, **q_kw),
+        PotentialNet(nq, hidden, activation, **q_kw),
+        input_matrix=InputMatrixNet(nq, nu, hidden, activation, **q_kw),
         dissipation=DissipationNet(
             nq, hidden, activation, zero_init=True, periodic=per, form=dissipation_form
         ),
@@ -167,6 +220,28 @@ def bbnn(
     """The paper's black-box network (float64); ``periodic`` as in :func:`smmc`."""
     per = _periodic(periodic, angle_mask, nq)
     return BlackBoxModel(nq, nu, hidden, activation, angle_mask=angle_mask, periodic=per).double()
+
+
+def check_qnet(qnet: str) -> str:
+    """``qnet`` itself if it is one of :data:`QNETS`.
+
+    Raises:
+        UnknownNameError: any other value, listing the valid ones.
+    """
+    if qnet not in QNETS:
+        raise UnknownNameError(f"unknown qnet {qnet!r}; valid: {list(QNETS)}")
+    return qnet
+
+
+def qnet_of(model) -> str | None:
+    """Which configuration networks a model's learned Cholesky mass matrix has (``"sin"``:
+    a sinusoidal first layer or base joints left out; ``"paper"``: neither), or ``None``
+    when it has no learned Cholesky mass matrix (a BBNN, a URDF model)."""
+    nets = [m.net for m in model.modules() if isinstance(m, CholeskyMassMatrixNet)]
+    if not nets:
+        return None
+    sin = any(n.first_activation == "sin" or any(n.ignore) for n in nets)
+    return "sin" if sin else "paper"
 
 
 def dissipation_form_of(model) -> str | None:
@@ -387,6 +462,7 @@ def build_model(
     hidden=None,
     periodic: bool = False,
     dissipation_form: str = DEFAULT_DISSIPATION_FORM,
+    qnet: str = DEFAULT_QNET,
 ) -> DynamicsModel:
     """Build a model of a named kind for a system (see :data:`MODEL_KINDS`).
 
@@ -399,12 +475,15 @@ def build_model(
             effect on ``true``.
         dissipation_form: form of a learned :math:`\\tilde F` or :math:`F` (see
             :func:`smmc`, :func:`smm`); no effect on ``bbnn``, ``true``, ``prior_friction``.
+        qnet: the SMM-C's configuration networks, ``"sin"`` (default) or ``"paper"`` (see
+            :func:`smmc`, which is given the system's base joints); no effect on other kinds.
 
     Raises:
-        UnknownNameError: unknown kind, listing the valid ones.
+        UnknownNameError: unknown kind or ``qnet``, listing the valid ones.
     """
     if kind not in MODEL_KINDS:
         raise UnknownNameError(f"unknown model kind {kind!r}; valid: {sorted(MODEL_KINDS)}")
+    check_qnet(qnet)
     if not isinstance(system, System):
         system = load_system(system, variant=variant)
     smm_w, bb_w = paper_widths(system.name)
@@ -414,7 +493,7 @@ def build_model(
     check_dissipation_form(dissipation_form)
     form = {"angle_mask": mask, "periodic": periodic, "dissipation_form": dissipation_form}
     if kind == "smmc":
-        return smmc(nq, nu, hidden or smm_w, **form)
+        return smmc(nq, nu, hidden or smm_w, **form, base_mask=system.base_joint_mask, qnet=qnet)
     if kind == "smm":
         return smm(nq, nu, hidden or smm_w, **form)
     kw = {"hidden": hidden, "periodic": periodic, "dissipation_form": dissipation_form}

@@ -20,6 +20,7 @@ import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from .builders import DEFAULT_QNET, QNETS
 from .components import DEFAULT_DISSIPATION_FORM, DISSIPATION_FORMS
 from .exceptions import HybridSMMError
 
@@ -107,6 +108,7 @@ def _generalization(args: argparse.Namespace) -> int:
         model_out=args.save_model,
         periodic=args.periodic,
         dissipation_form=args.dissipation_form,
+        qnet=args.qnet,
     )
     m = res["metrics"]
     print(
@@ -300,6 +302,14 @@ def _add_generalization(sub) -> None:
         default=DEFAULT_DISSIPATION_FORM,
         help="form of the learned non-conservative force F~(q, q'): free (the paper's), rest "
         "(zero at rest) or passive (-D q', D PSD) (default: %(default)s)",
+    )
+    p.add_argument(
+        "--qnet",
+        choices=QNETS,
+        default=DEFAULT_QNET,
+        help="an SMM-C's networks of q (M, V, B): sin (sinusoidal first layer on raw "
+        "angles, mass matrix free of the base joints) or paper (tanh MLPs of all of q) "
+        "(default: %(default)s)",
     )
     p.add_argument(
         "--plot",

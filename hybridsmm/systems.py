@@ -156,6 +156,13 @@ class System:
         return self.robot.angle_mask
 
     @property
+    def base_joint_mask(self) -> tuple[bool, ...]:
+        """Which coordinates belong to joints attached to the world frame, ``(nq,)``
+        booleans. The mass matrix :math:`M(q)` does not depend on them (see
+        :attr:`~hybridsmm.pinocchio.PinocchioRobot.base_mask`)."""
+        return self.robot.base_mask
+
+    @property
     def actuated_indices(self) -> tuple[int, ...]:
         """Coordinate index of each actuated joint."""
         return tuple(self.robot.joint_index(n) for n in self.actuated_joints)

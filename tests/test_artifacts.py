@@ -13,6 +13,7 @@ from hybridsmm.builders import (
     MODEL_KINDS,
     build_model,
     dissipation_form_of,
+    qnet_of,
 )
 from hybridsmm.exceptions import CheckpointError, DataError, HybridSMMError
 from hybridsmm.experiments import artifacts
@@ -144,3 +145,47 @@ def test_learned_force_kinds_are_the_kinds_that_take_a_dissipation_form():
         model = build_model(kind, cartpole, dissipation_form="rest")
         want = "rest" if kind in LEARNED_FORCE_KINDS else None
         assert dissipation_form_of(model) == want, kind
+
+
+def test_qnet_is_saved_and_rebuilt_and_old_smmc_files_load_as_the_papers(tmp_path):
+    """An SMM-C's configuration networks are recorded with its weights; a file written
+    before they were (the paper's networks) loads as ``qnet="paper"``."""
+    cartpole = load("cartpole")
+    x, u = torch.randn(5, 4, dtype=torch.float64), torch.randn(5, 1, dtype=torch.float64)
+    for qnet in ("sin", "paper"):
+        torch.manual_seed(0)
+        net = build_model("smmc", cartpole, hidden=(8,), qnet=qnet)
+        assert qnet_of(net) == qnet
+        path = artifacts.save_trained_model(net, tmp_path / f"{qnet}.pt", kind="smmc",
+                                            system=cartpole, hidden=(8,))  # fmt: skip
+        blob = torch.load(path, weights_only=True)
+        assert blob["build"]["qnet"] == qnet
+        back = artifacts.load_trained_model("smmc", cartpole, path, qnet=qnet)
+        assert qnet_of(back) == qnet
+        torch.testing.assert_close(back.acceleration(x[:, :2], x[:, 2:], u),
+                                   net.acceleration(x[:, :2], x[:, 2:], u), rtol=0, atol=0)  # fmt: skip
+        other = "paper" if qnet == "sin" else "sin"
+        with pytest.raises(CheckpointError, match=f"qnet='{qnet}', but qnet='{other}'"):
+            artifacts.load_trained_model("smmc", cartpole, path, qnet=other)
+        del blob["build"]["qnet"]  # as written before the option existed
+        torch.save(blob, path)
+        if qnet == "paper":
+            assert qnet_of(artifacts.load_trained_model("smmc", cartpole, path)) == "paper"
+        else:  # a sin model without its record does not pass for a paper one
+            with pytest.raises(CheckpointError, match="do not match"):
+                artifacts.load_trained_model("smmc", cartpole, path)
+    blob["build"]["qnet"] = "cosine"
+    torch.save(blob, path)
+    with pytest.raises(CheckpointError, match="unknown qnet 'cosine'"):
+        artifacts.load_trained_model("smmc", cartpole, path)
+    paths = {
+        q: artifacts.model_weights_path("r", "cartpole", "smmc", 64, 0, qnet=q)
+        for q in (None, "sin", "paper")
+    }
+    assert paths[None] == paths["sin"] != paths["paper"]
+    assert paths["paper"].name == "cartpole_smmc_paper_64_0.pt"
+    assert artifacts.model_weights_path("r", "cartpole", "bbnn", 64, 0, qnet="paper").name == (
+        "cartpole_bbnn_64_0.pt"
+    )
+    assert qnet_of(build_model("bbnn", cartpole)) is None
+    assert qnet_of(build_model("prior", cartpole)) is None

@@ -412,3 +412,26 @@ def test_a_plain_robot_refuses_inertial_parameters():
     pi = torch.from_numpy(robot.dynamic_parameters())
     with pytest.raises(ShapeError, match="with_inertial_parameters"):
         fn.Gravity.apply(robot, torch.zeros(1, robot.nq, dtype=torch.float64), pi)
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_mass_matrix_does_not_depend_on_the_base_joints(name):
+    """``base_mask`` marks the joints attached to the world, and Pinocchio's M(q) is
+    unchanged when they move (every other coordinate changes it somewhere)."""
+    sys_ = _system(name)
+    robot = sys_.robot
+    parents = [int(robot.model.parents[j]) for j in range(1, robot.model.njoints)]
+    assert robot.base_mask == tuple(p == 0 for p in parents)
+    assert sys_.base_joint_mask == robot.base_mask and any(robot.base_mask)
+    q, _, _ = _random_states(robot, 8, seed=5)
+    q = torch.as_tensor(q)
+    M = robot.mass_matrix(q)
+    scale = M.abs().amax()
+    for i in range(robot.nq):
+        moved = q.clone()
+        moved[:, i] += 0.9
+        change = (robot.mass_matrix(moved) - M).abs().amax() / scale
+        if robot.base_mask[i]:
+            assert change < 1e-12, (name, i, float(change))
+        elif name in ("cartpole", "acrobot", "furuta", "double_cartpole"):
+            assert change > 1e-3, (name, i, float(change))

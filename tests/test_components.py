@@ -24,7 +24,7 @@ import torch
 import hybridsmm as hs
 from hybridsmm import components as C
 from hybridsmm.components._mlp import ACTIVATIONS
-from hybridsmm.exceptions import StructureError, UnknownNameError
+from hybridsmm.exceptions import ShapeError, StructureError, UnknownNameError
 from hybridsmm.testing import euler_lagrange_torque
 
 torch.set_num_threads(1)
@@ -78,6 +78,45 @@ def test_mlp_forward_gradient_and_transposed_jacobian(activation, hidden, period
     torch.testing.assert_close(Jt.squeeze(-1), ref, rtol=1e-12, atol=1e-14)
     with pytest.raises(ValueError, match="scalar network"):
         C.MLP(3, 2, hidden, activation).forward_gradient(x.float())
+
+
+@pytest.mark.parametrize("periodic", [None, (True, True, False), (False, True, True)])
+@pytest.mark.parametrize("hidden", [(), (7,), (16, 8, 5)])
+def test_mlp_ignored_inputs_have_zero_derivatives_and_no_effect(hidden, periodic):
+    torch.manual_seed(3)
+    ignore = (False, True, False)
+    net = C.MLP(3, 4, hidden, "tanh", periodic=periodic, ignore=ignore).double()
+    n_feat = sum(
+        1 + bool(p) for p, i in zip(periodic or (False,) * 3, ignore, strict=True) if not i
+    )
+    assert net.layers[0].in_features == n_feat
+    x = _rand(2, 5, 3, scale=3.0)
+    moved = x + torch.tensor([0.0, 1.7, 0.0], dtype=D)
+    torch.testing.assert_close(net(moved), net(x), rtol=0, atol=0)
+    y, J = net.forward_jacobian(x)
+    assert bool((J[..., 1] == 0).all())
+    ref = torch.autograd.functional.jacobian(net, x[1, 2])
+    torch.testing.assert_close(J[1, 2], ref, rtol=1e-12, atol=1e-12)
+    scalar = C.MLP(3, 1, hidden, "tanh", periodic=periodic, ignore=ignore).double()
+    xs = x.clone().requires_grad_(True)
+    _, g = scalar.forward_gradient(xs)
+    (gref,) = torch.autograd.grad(scalar(xs).sum(), xs)
+    torch.testing.assert_close(g, gref, rtol=1e-12, atol=1e-14)
+    assert bool((g[..., 1] == 0).all())
+    with pytest.raises(ShapeError, match="ignore mask"):
+        C.MLP(3, 1, hidden, ignore=(True,))
+
+
+def test_mlp_sin_first_layer_is_a_bank_of_sinusoids():
+    torch.manual_seed(4)
+    net = C.MLP(2, 3, (6, 5), "tanh", first_activation="sin").double()
+    x = _rand(7, 2, scale=4.0)
+    l0, l1, l2 = net.layers
+    ref = l2(torch.tanh(l1(torch.sin(l0(x)))))
+    torch.testing.assert_close(net(x), ref, rtol=0, atol=1e-15)
+    assert net.activation == "tanh" and net.first_activation == "sin"
+    with pytest.raises(UnknownNameError, match="first_activation"):
+        C.MLP(2, 3, (6,), first_activation="cos")
 
 
 def test_periodic_mlp_is_2pi_periodic_and_smooth_in_its_angles_only():

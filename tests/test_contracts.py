@@ -161,6 +161,10 @@ def _generic(model):
 MODELS = {
     "smmc_nq2": lambda: hs.smmc(2, 1, (16, 16)),
     "smmc_nq3_nu2": lambda: hs.smmc(3, 2, (16,)),
+    "smmc_paper_qnet": lambda: hs.smmc(2, 1, (16, 16), qnet="paper"),
+    "smmc_base_invariant": lambda: hs.smmc(
+        3, 1, (16,), angle_mask=(False, True, True), base_mask=(True, False, False)
+    ),
     "smm_nq2": lambda: hs.smm(2, 1, (16, 16)),
     "bbnn_nq2": lambda: hs.bbnn(2, 1, (32, 32)),
     "smm_control_affine_force": lambda: hs.StructuredMechanicalModel(

@@ -237,31 +237,37 @@ def test_periodic_models_are_kept_and_reported_apart(tmp_path):
     b = model_weights_path(tmp_path, "furuta", "smmc", 8192, 0, periodic=True)
     assert a != b
     recs = [
-        {"cell": {"params": {"system": "furuta", "model": "smmc", "n_train": 256, **extra}},
+        {"cell": {"params": {"system": "furuta", "model": "smmc", "n_train": 256, "qnet": "sin",
+                             **extra}},
          "result": {"metrics": {"test_mse": mse}}}
         for extra, mse in (({}, 2.0), ({"periodic": True}, 0.1))
     ]  # fmt: skip
     table = generalization_table(recs)["furuta"]
     assert table["smmc"][256][0] == 2.0 and table["smmc+periodic"][256][0] == 0.1
     # results written before the dissipation form was recorded are the paper's free F̃ (the
-    # default: labelled as today's), other forms are kept apart
+    # default: labelled as today's), other forms are kept apart; SMM-C results written
+    # before the configuration networks were recorded have the paper's (qnet "paper")
     old = [{"cell": {"params": {"system": "furuta", "model": m, "n_train": 256, "seed": 0}},
             "result": {"config": {"model": m}, "metrics": {"test_mse": v}}}
            for m, v in (("smmc", 3.0), ("bbnn", 6.0))]  # fmt: skip
     new = {"cell": {"params": {"system": "furuta", "model": "smmc", "n_train": 256, "seed": 0,
                                "dissipation_form": "passive"}},
-           "result": {"config": {"dissipation_form": "passive"},
+           "result": {"config": {"dissipation_form": "passive", "qnet": "sin"},
                       "metrics": {"test_mse": 0.3}}}  # fmt: skip
     table = generalization_table([*old, new])["furuta"]
-    assert table["smmc"][256].median == 3.0 and table["smmc[passive]"][256].median == 0.3
-    assert set(table) == {"smmc", "smmc[passive]", "bbnn"}
+    assert table["smmc[qnet=paper]"][256].median == 3.0
+    assert table["smmc[passive]"][256].median == 0.3
+    assert set(table) == {"smmc[qnet=paper]", "smmc[passive]", "bbnn"}
     md = report._fig2_markdown(generalization_table([*old, new]))
     assert "bbnn / smmc[passive]" in md and "2×" in md and "20×" in md
+    assert "bbnn / smmc[qnet=paper]" in md
 
 
 def test_table1_counts_converged_plans_and_labels_the_bigger_bbnn():
     def rec(model, seed, n, J, ok):
         params = {"system": "cartpole", "model": model, "seed": seed, "n_train": n}
+        if model == "smmc":  # today's networks (a record without them is qnet "paper")
+            params["qnet"] = "sin"
         result = {"J": J, "final_distance": 10 * J, "solver": {"success": ok}}
         return {"cell": {"params": params}, "result": result}
 
@@ -283,6 +289,8 @@ def test_fig2_ratio_is_per_seed_and_checked_against_the_claim():
 
     def rec(model, seed, mse, periodic=False):
         p = {"system": "acrobot", "model": model, "n_train": 256, "seed": seed}
+        if model == "smmc":
+            p["qnet"] = "sin"
         if periodic:
             p["periodic"] = True
         return {"cell": {"params": p}, "result": {"metrics": {"test_mse": mse}}}
@@ -359,7 +367,8 @@ def test_friction_results_are_kept_apart_from_the_paper_ones(tmp_path):
     friction = model_weights_path(tmp_path, "cartpole", "smmc", 8, 0, variant="friction")
     assert paper.name == "cartpole_smmc_8_0.pt" and friction != paper
     recs = [
-        {"cell": {"params": {"system": "cartpole", "model": "smmc", "n_train": 8, **v}},
+        {"cell": {"params": {"system": "cartpole", "model": "smmc", "n_train": 8,
+                             "qnet": "sin", **v}},
          "result": {"J": J}}
         for v, J in (({}, 1.0), ({"variant": "friction"}, 3.0))
     ]  # fmt: skip

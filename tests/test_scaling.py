@@ -219,3 +219,49 @@ def test_learned_mass_beside_known_urdf_terms_starts_in_the_data_units(system, l
     calibrate(model, ds)
     still = state_difference(ds.x_next, ds.x, ds.angle_mask).pow(2).sum(-1).mean()
     assert test_mse(model, ds) < 10 * float(still)
+
+
+def test_radian_inputs_keep_the_function_of_the_raw_angle_through_normalisation():
+    """``MLP(radians=...)``: set_normalization rescales those first-layer columns (and
+    shifts the bias) so that the network of the raw input is unchanged; other inputs do
+    change it."""
+    torch.manual_seed(5)
+    net = MLP(2, 3, (8, 8), first_activation="sin", radians=(True, False)).double()
+    W0 = net.layers[0].weight.detach().clone()
+    x = torch.randn(20, 2, dtype=torch.float64) * 4
+    y0 = net(x)
+    net.set_normalization(torch.tensor([0.4, 0.0]), torch.tensor([3.6, 1.0]))
+    torch.testing.assert_close(net(x), y0, rtol=0, atol=1e-12)
+    torch.testing.assert_close(net.layers[0].weight[:, 0], W0[:, 0] * 3.6, rtol=1e-15, atol=0)
+    net.set_normalization(torch.tensor([-1.0, 0.0]), torch.tensor([0.5, 1.0]))  # again
+    torch.testing.assert_close(net(x), y0, rtol=0, atol=1e-12)
+    net.set_normalization(in_scale=torch.tensor([0.5, 2.0]))  # a non-radian input: changes
+    assert (net(x) - y0).abs().max() > 1e-3
+
+
+def test_default_smmc_starts_per_radian_and_its_mass_matrix_ignores_the_base_joints():
+    """``build_model("smmc", system)``: after calibration the sinusoidal first layers of
+    M, V, B have their angle weights at PyTorch's initialisation per radian, and M does not
+    depend on the joints attached to the world (the double cart-pole's cart)."""
+    sys_ = hs.systems.load("double_cartpole")
+    ds = sample_transitions(sys_, 256, 0)
+    torch.manual_seed(0)
+    model = hs.build_model("smmc", sys_)
+    nets = [model.mass.net, model.potential.net, model.input.net]
+    before = [n.layers[0].weight.detach().clone() for n in nets]
+    s = calibrate(model, ds)
+    for net, W in zip(nets, before, strict=True):
+        assert net.first_activation == "sin" and net.radians == sys_.angle_mask
+        cols = [i for i in range(sys_.nq) if not net.ignore[i]]
+        for j, i in enumerate(cols):
+            want = W[:, j] * (s.q_scale[i] if sys_.angle_mask[i] else 1.0)
+            torch.testing.assert_close(net.layers[0].weight[:, j], want, rtol=1e-13, atol=0)
+    assert model.mass.net.ignore == sys_.base_joint_mask == (True, False, False)
+    q = ds.x[:16, :3]
+    moved = q + torch.tensor([2.5, 0.0, 0.0], dtype=q.dtype)
+    torch.testing.assert_close(model.mass.mass_matrix(moved), model.mass.mass_matrix(q),
+                               rtol=0, atol=0)  # fmt: skip
+    paper = hs.build_model("smmc", sys_, qnet="paper")
+    assert paper.mass.net.layers[0].in_features == 3 and paper.mass.net.first_activation == "tanh"
+    with pytest.raises(hs.exceptions.UnknownNameError, match="unknown qnet"):
+        hs.build_model("smmc", sys_, qnet="fourier")

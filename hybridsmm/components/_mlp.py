@@ -15,7 +15,7 @@ from torch import nn
 
 from ..exceptions import NonFiniteError, ShapeError, UnknownNameError
 
-ACTIVATIONS = ("tanh", "softplus", "sigmoid", "relu")
+ACTIVATIONS = ("tanh", "softplus", "sigmoid", "relu", "sin")
 
 
 def _value(name: str, z: torch.Tensor) -> torch.Tensor:
@@ -26,6 +26,8 @@ def _value(name: str, z: torch.Tensor) -> torch.Tensor:
         return nn.functional.softplus(z)
     if name == "sigmoid":
         return torch.sigmoid(z)
+    if name == "sin":
+        return torch.sin(z)
     return torch.relu(z)
 
 
@@ -39,6 +41,8 @@ def _act(name: str, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     if name == "sigmoid":
         h = torch.sigmoid(z)
         return h, h * (1.0 - h)
+    if name == "sin":
+        return torch.sin(z), torch.cos(z)
     h = torch.relu(z)
     return h, (z > 0).to(z.dtype)
 
@@ -80,7 +84,7 @@ class MLP(nn.Module):
         out_features: output size.
         hidden: widths of the hidden layers, e.g. ``(32, 32, 32)``.
         activation: one of ``"tanh"`` (default, as in the paper), ``"softplus"``,
-            ``"sigmoid"``, ``"relu"``.
+            ``"sigmoid"``, ``"relu"``, ``"sin"``.
         zero_last: initialise the last layer to zero (for residual terms that start at 0).
         last_bias: give the last layer a bias (False for a network used only through
             differences :math:`f(x) - f(x_0)`, where a bias cancels and would be trained on
@@ -90,6 +94,24 @@ class MLP(nn.Module):
             :math:`2\\pi`-periodic in it (smooth across :math:`\\pm\\pi`, unlike wrapping).
             The Jacobian and gradient methods return derivatives with respect to ``x``
             itself (the embedding's chain rule included).
+        first_activation: activation of the first hidden layer only (default: the same as
+            the others). ``"sin"`` makes the first layer a bank of sinusoids
+            :math:`\\sin(w_j^\\top x + b_j)` with learned frequencies (Sitzmann et al. 2020,
+            *Implicit neural representations with periodic activation functions*; Tancik et
+            al. 2020, *Fourier features let networks learn high frequency functions*): a
+            target that is a trigonometric function of its inputs, as a robot's mass matrix
+            is of its joint angles, is then a few units away instead of a long fit of tanh
+            pieces. The frequencies are not tied to :math:`2\\pi` (the network is not
+            periodic).
+        radians: optional ``(in_features,)`` mask of raw (not periodic) angle inputs whose
+            first-layer weights are kept per radian: :meth:`set_normalization` rescales them
+            with the input scale, so the initial function of the angle, e.g. the frequencies
+            of a sinusoidal first layer (PyTorch's default initialisation, of order one per
+            radian), does not depend on the spread of the data, while training still sees
+            standardised inputs.
+        ignore: optional ``(in_features,)`` mask of inputs the network does not depend on:
+            they are left out of the first layer, and their Jacobian and gradient entries
+            are exactly zero (e.g. the coordinates a mass matrix is invariant to).
 
     Normalisation (:meth:`set_normalization`, identity until set): the network computes
     :math:`y = s_y \\odot \\mathrm{net}\\big((x - \\mu_x) / s_x\\big)` with fixed buffers
@@ -108,6 +130,9 @@ class MLP(nn.Module):
         zero_last: bool = False,
         periodic: Sequence[bool] | None = None,
         last_bias: bool = True,
+        first_activation: str | None = None,
+        ignore: Sequence[bool] | None = None,
+        radians: Sequence[bool] | None = None,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -121,18 +146,38 @@ class MLP(nn.Module):
                 "bool per input"
             )
         self.periodic = tuple(mask)
-        n_per = sum(mask)
-        # features: [non-periodic inputs, cos(periodic), sin(periodic)]
-        lin = [i for i, m in enumerate(mask) if not m]
-        per = [i for i, m in enumerate(mask) if m]
+        skip = [False] * in_features if ignore is None else [bool(v) for v in ignore]
+        if len(skip) != in_features:
+            raise ShapeError(
+                f"ignore mask has {len(skip)} entries for {in_features} inputs; pass one "
+                "bool per input"
+            )
+        self.ignore = tuple(skip)
+        rad = [False] * in_features if radians is None else [bool(v) for v in radians]
+        if len(rad) != in_features:
+            raise ShapeError(
+                f"radians mask has {len(rad)} entries for {in_features} inputs; pass one "
+                "bool per input"
+            )
+        self.radians = tuple(r and not m and not k for r, m, k in zip(rad, mask, skip, strict=True))
+        # features: [non-periodic inputs, cos(periodic), sin(periodic)], ignored ones left out
+        lin = [i for i, m in enumerate(mask) if not m and not skip[i]]
+        per = [i for i, m in enumerate(mask) if m and not skip[i]]
+        n_per = len(per)
+        self._gather = bool(per) or any(skip)  # False: the features are the inputs
         self.register_buffer("_lin_idx", torch.tensor(lin, dtype=torch.long), persistent=False)
         self.register_buffer("_per_idx", torch.tensor(per, dtype=torch.long), persistent=False)
-        widths = [in_features + n_per, *hidden, out_features]
+        widths = [len(lin) + 2 * n_per, *hidden, out_features]
         pairs = list(zip(widths[:-1], widths[1:], strict=True))
         self.layers = nn.ModuleList(
             nn.Linear(a, b, bias=last_bias or i < len(pairs) - 1) for i, (a, b) in enumerate(pairs)
         )
         self.activation = activation
+        self.first_activation = activation if first_activation is None else first_activation
+        if self.first_activation not in ACTIVATIONS:
+            raise UnknownNameError(
+                f"unknown first_activation {first_activation!r}; valid ones: {list(ACTIVATIONS)}"
+            )
         self.in_features, self.out_features = in_features, out_features
         if zero_last:
             nn.init.zeros_(self.layers[-1].weight)
@@ -142,6 +187,10 @@ class MLP(nn.Module):
         self.register_buffer("in_scale", torch.ones(in_features))
         self.register_buffer("out_scale", torch.ones(out_features))
         self._normalized = False  # identity buffers: skip the two elementwise operations
+
+    def _activation_of(self, i: int) -> str:
+        """Activation of hidden layer ``i`` (0: the first)."""
+        return self.first_activation if i == 0 else self.activation
 
     # ------------------------------------------------------------------ normalisation
     def set_normalization(
@@ -153,13 +202,17 @@ class MLP(nn.Module):
         """Set the fixed input shift/scale ``(in_features,)`` and output scale ``(out_features,)``.
 
         ``None`` leaves a buffer unchanged. Periodic inputs keep shift 0 and scale 1 (their
-        embedding is already of order one).
+        embedding is already of order one). For the ``radians`` inputs the first layer's
+        weights and bias are changed with the buffers so that the network's function of those
+        raw inputs stays the same: with :math:`z = W (x - \\mu)/s + b`, the columns become
+        :math:`W s'/s` and the bias :math:`b + (W/s)(\\mu' - \\mu)`.
 
         Raises:
             ShapeError: a wrong shape.
             NonFiniteError: a non-finite value, or a scale that is not positive.
         """
         per = torch.tensor(self.periodic, dtype=torch.bool)
+        old_shift, old_scale = self.in_shift.detach().clone(), self.in_scale.detach().clone()
         for name, value, size in (
             ("in_shift", in_shift, self.in_features),
             ("in_scale", in_scale, self.in_features),
@@ -184,7 +237,24 @@ class MLP(nn.Module):
                     value,
                 )
             getattr(self, name).copy_(value)
+        self._keep_radian_columns(old_shift, old_scale)
         self._refresh_normalized()
+
+    @torch.no_grad()
+    def _keep_radian_columns(self, old_shift: torch.Tensor, old_scale: torch.Tensor) -> None:
+        """Rescale the first layer's ``radians`` columns after a change of the input
+        normalisation, so that the function of those raw inputs is unchanged."""
+        if not any(self.radians):
+            return
+        first = self.layers[0]
+        lin = self._lin_idx.tolist()
+        for i in (k for k, r in enumerate(self.radians) if r):
+            col = lin.index(i)
+            w = first.weight[:, col]
+            w_raw = w / old_scale[i].to(w.dtype)  # the weight per unit of the raw input
+            if first.bias is not None:
+                first.bias.add_(w_raw * (self.in_shift[i] - old_shift[i]).to(w.dtype))
+            w.copy_(w_raw * self.in_scale[i].to(w.dtype))
 
     @property
     def is_normalized(self) -> bool:
@@ -217,17 +287,19 @@ class MLP(nn.Module):
         return (x - self.in_shift.to(x.dtype)) / self.in_scale.to(x.dtype)
 
     def _embed(self, x: torch.Tensor) -> torch.Tensor:
-        """First-layer features ``(..., in + n_periodic)`` of inputs ``x (..., in)``."""
-        if not self._per_idx.numel():
+        """First-layer features ``(..., features)`` of inputs ``x (..., in)``."""
+        if not self._gather:
             return x
+        if not self._per_idx.numel():
+            return x[..., self._lin_idx]
         xp = x[..., self._per_idx]
         return torch.cat([x[..., self._lin_idx], torch.cos(xp), torch.sin(xp)], -1)
 
     def _to_input(self, x: torch.Tensor, G: torch.Tensor) -> torch.Tensor:
         r"""Chain rows indexed by the first-layer features back to the inputs:
         :math:`(\partial \phi/\partial x)^\top G`, ``G (..., features, k) -> (..., in, k)``
-        (``G`` itself when no input is periodic)."""
-        if not self._per_idx.numel():
+        (``G`` itself when no input is periodic or ignored; ignored inputs get zero rows)."""
+        if not self._gather:
             return G
         nl, n_per = self._lin_idx.numel(), self._per_idx.numel()
         xp = x[..., self._per_idx].unsqueeze(-1)  # (..., p, 1)
@@ -249,8 +321,8 @@ class MLP(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(..., in_features) -> (..., out_features)``."""
         h = self._embed(self._normalize_in(x))
-        for layer in self.layers[:-1]:
-            h = _value(self.activation, layer(h))
+        for i, layer in enumerate(self.layers[:-1]):
+            h = _value(self._activation_of(i), layer(h))
         y = self.layers[-1](h)
         return y * self.out_scale.to(y.dtype) if self._normalized else y
 
@@ -283,8 +355,8 @@ class MLP(nn.Module):
     def _forward_jacobian_t(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self._embed(x)
         Jt = None  # None: not started (the first layer applies the embedding's Jacobian)
-        for layer in self.layers[:-1]:
-            h, dh = _act(self.activation, layer(h))
+        for i, layer in enumerate(self.layers[:-1]):
+            h, dh = _act(self._activation_of(i), layer(h))
             WJ = self._first_layer_t(x, layer.weight) if Jt is None else Jt @ layer.weight.T
             Jt = WJ * dh.unsqueeze(-2)
         last = self.layers[-1]
@@ -320,8 +392,8 @@ class MLP(nn.Module):
 
     def _forward_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h, slopes = self._embed(x), []
-        for layer in self.layers[:-1]:
-            h, dh = _act(self.activation, layer(h))
+        for i, layer in enumerate(self.layers[:-1]):
+            h, dh = _act(self._activation_of(i), layer(h))
             slopes.append(dh)
         last = self.layers[-1]
         y = last(h)

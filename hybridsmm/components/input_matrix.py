@@ -59,6 +59,10 @@ class InputMatrixNet(InputMatrix):
         periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
             as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
             in the paper).
+        first_activation: activation of the first hidden layer (default ``activation``;
+            ``"sin"``: sinusoidal features, see :class:`~hybridsmm.components.MLP`).
+        radians: optional ``(nq,)`` mask of raw angles whose first-layer weights are kept per
+            radian by the normalisation (see :class:`~hybridsmm.components.MLP`).
     """
 
     def __init__(
@@ -68,10 +72,20 @@ class InputMatrixNet(InputMatrix):
         hidden: Sequence[int] = (32, 32, 32),
         activation: str = "tanh",
         periodic: Sequence[bool] | None = None,
+        first_activation: str | None = None,
+        radians: Sequence[bool] | None = None,
     ):
         super().__init__()
         self.nq, self.nu = nq, nu
-        self.net = MLP(nq, nq * nu, hidden, activation, periodic=periodic_inputs(periodic, nq))
+        self.net = MLP(
+            nq,
+            nq * nu,
+            hidden,
+            activation,
+            periodic=periodic_inputs(periodic, nq),
+            first_activation=first_activation,
+            radians=radians,
+        )
 
     def input_matrix(self, q: torch.Tensor) -> torch.Tensor:
         return self.net(q).reshape(*q.shape[:-1], self.nq, self.nu)

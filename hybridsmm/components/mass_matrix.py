@@ -169,6 +169,15 @@ class CholeskyMassMatrixNet(MassMatrix):
         periodic: optional ``(nq,)`` mask of angular coordinates [rad], fed to the network
             as ``(cos q_i, sin q_i)``: smooth and 2π-periodic in them (``None``: raw ``q``, as
             in the paper).
+        first_activation: activation of the first hidden layer (default ``activation``;
+            ``"sin"``: sinusoidal features, see :class:`~hybridsmm.components.MLP`).
+        radians: optional ``(nq,)`` mask of raw angles whose first-layer weights are kept per
+            radian by the normalisation (see :class:`~hybridsmm.components.MLP`).
+        invariant: optional ``(nq,)`` mask of coordinates :math:`M` does not depend on: the
+            network leaves them out, and :math:`\partial M/\partial q_i = 0` for them exactly.
+            The mass matrix of a fixed-base tree does not depend on the joints attached to the
+            world (:attr:`~hybridsmm.systems.System.base_joint_mask`): moving one moves all
+            it carries rigidly, which leaves the kinetic energy unchanged.
     """
 
     def __init__(
@@ -180,6 +189,9 @@ class CholeskyMassMatrixNet(MassMatrix):
         psd: bool = False,
         diag_init: float | None = None,
         periodic: Sequence[bool] | None = None,
+        first_activation: str | None = None,
+        radians: Sequence[bool] | None = None,
+        invariant: Sequence[bool] | None = None,
     ):
         super().__init__()
         if diag_init is not None and (psd or not diag_init > 0 or not math.isfinite(diag_init)):
@@ -189,7 +201,21 @@ class CholeskyMassMatrixNet(MassMatrix):
             )
         self.nq = nq
         ntri = nq * (nq + 1) // 2
-        self.net = MLP(nq, ntri, hidden, activation, periodic=periodic_inputs(periodic, nq))
+        if invariant is not None and len(tuple(invariant)) != nq:
+            raise ShapeError(
+                f"invariant mask has {len(tuple(invariant))} entries for nq={nq} coordinates; "
+                "pass one bool per coordinate, e.g. system.base_joint_mask"
+            )
+        self.net = MLP(
+            nq,
+            ntri,
+            hidden,
+            activation,
+            periodic=periodic_inputs(periodic, nq),
+            first_activation=first_activation,
+            radians=radians,
+            ignore=invariant,
+        )
         self.eps = 0.0 if psd else float(eps)
         self.psd = psd
         if psd:  # softplus(-10) ≈ 4.5e-5: the residual starts near zero

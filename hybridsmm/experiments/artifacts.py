@@ -29,7 +29,7 @@ from typing import Any, Protocol
 
 import torch
 
-from ..builders import build_model, dissipation_form_of
+from ..builders import DEFAULT_QNET, QNETS, build_model, dissipation_form_of, qnet_of
 from ..components import DEFAULT_DISSIPATION_FORM, check_dissipation_form
 from ..exceptions import CheckpointError, DataError, HybridSMMError, UnknownNameError
 from ..io import atomic_write, remove_stale_temporaries
@@ -72,13 +72,16 @@ def model_weights_path(
     *,
     variant: str = "paper",
     dissipation_form: str | None = None,
+    qnet: str | None = None,
 ) -> Path:
     """Where the sweep keeps a trained model's weights (periodic-input models, variants
-    other than the paper's and dissipation forms other than the default apart:
-    ``models/<system>[_<variant>]_<model>[_periodic][_<form>]...``)."""
+    other than the paper's, dissipation forms and SMM-C configuration networks other than
+    the default apart: ``models/<system>[_<variant>]_<model>[_periodic][_<form>][_<qnet>]...``)."""
     kind = f"{model}_periodic" if periodic else model
     if dissipation_form not in (None, DEFAULT_DISSIPATION_FORM):
         kind = f"{kind}_{dissipation_form}"
+    if model == "smmc" and qnet not in (None, DEFAULT_QNET):
+        kind = f"{kind}_{qnet}"
     name = system if variant == "paper" else f"{system}_{variant}"
     return Path(results_dir) / "models" / f"{name}_{kind}_{int(n_train)}_{int(seed)}.pt"
 
@@ -118,6 +121,9 @@ def save_trained_model(
     form = dissipation_form_of(model)
     if form is not None:
         build["dissipation_form"] = form
+    qnet = qnet_of(model)
+    if qnet is not None:
+        build["qnet"] = qnet
     if hidden is not None:
         build["hidden"] = [int(h) for h in hidden]
     trained_on = {"system": system.name, "variant": system.variant, **_layout(system)}
@@ -146,14 +152,21 @@ def _check_trained_on(path: Path, saved: Mapping, system) -> None:
         )
 
 
-def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: bool | None = None):
+def load_trained_model(
+    kind: str,
+    system,
+    path: str | os.PathLike,
+    periodic: bool | None = None,
+    qnet: str | None = None,
+):
     """Build a model of ``kind`` for ``system`` and load weights saved by
     :func:`save_trained_model`.
 
     The architecture saved with the weights (widths, ``periodic``, the form of a learned
-    :math:`\\tilde F`) is rebuilt; files without it are the default architecture, except
-    that files without a recorded form hold the paper's free :math:`\\tilde F` (they were
-    written before the form existed). The file must record what it was trained on
+    :math:`\\tilde F`, an SMM-C's configuration networks) is rebuilt; files without it are
+    the default architecture, except for files written before an option existed: without a
+    recorded form they hold the paper's free :math:`\\tilde F`, and an SMM-C without a
+    recorded ``qnet`` has the paper's networks (``"paper"``). The file must record what it was trained on
     (system, variant, state layout), and that must match ``system``.
 
     Args:
@@ -161,6 +174,7 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
         system: the :class:`~hybridsmm.systems.System` to load the model for.
         path: the file.
         periodic: if given, the file must hold a model with that ``periodic`` option.
+        qnet: if given, an SMM-C in the file must have these configuration networks.
 
     Returns:
         the model in float64 and eval mode.
@@ -212,12 +226,22 @@ def load_trained_model(kind: str, system, path: str | os.PathLike, periodic: boo
         check_dissipation_form(form)
     except UnknownNameError as err:
         raise CheckpointError(f"weights in {path} have an {err}") from err
+    # SMM-C files written before the option existed hold the paper's networks
+    saved_qnet = build.get("qnet", "paper")
+    if saved_qnet not in QNETS:
+        raise CheckpointError(f"weights in {path} have an unknown qnet {saved_qnet!r}")
+    if kind == "smmc" and qnet is not None and saved_qnet != qnet:
+        raise CheckpointError(
+            f"weights {path} have qnet={saved_qnet!r}, but qnet={qnet!r} was asked for; "
+            "remove the file to retrain"
+        )
     model = build_model(
         kind,
         system,
         hidden=tuple(hidden) if hidden else None,
         periodic=saved_periodic,
         dissipation_form=form,
+        qnet=saved_qnet,
     )
     state = blob.get("model", blob) if isinstance(blob, dict) else blob
     if isinstance(state, dict) and "model_state" in state:

@@ -29,7 +29,7 @@ from typing import Any
 
 import torch
 
-from ..builders import build_model, dissipation_form_of
+from ..builders import DEFAULT_QNET, build_model, dissipation_form_of, qnet_of
 from ..components import DEFAULT_DISSIPATION_FORM
 from ..data import paper_test_set, sample_transitions, train_val_split
 from ..exceptions import DataError
@@ -66,6 +66,7 @@ def run_generalization(
     model_out: str | os.PathLike | None = None,
     periodic: bool = False,
     dissipation_form: str = DEFAULT_DISSIPATION_FORM,
+    qnet: str = DEFAULT_QNET,
     **config: Any,
 ) -> dict:
     """Train one model and evaluate it on the paper's test set.
@@ -90,6 +91,8 @@ def run_generalization(
             :func:`hybridsmm.builders.smmc`; the paper: raw angles).
         dissipation_form: form of a learned :math:`\\tilde F` (``"passive"``, ``"rest"``,
             ``"free"``: the paper's; see :class:`~hybridsmm.components.DissipationNet`).
+        qnet: an SMM-C's configuration networks (``"sin"``, ``"paper"``; see
+            :func:`hybridsmm.builders.smmc`).
         **config: further :class:`~hybridsmm.training.TrainingConfig` fields.
 
     Returns:
@@ -111,6 +114,7 @@ def run_generalization(
         periodic,
         config,
         dissipation_form,
+        qnet,
     )
     res = Trainer(job["net"], job["cfg"]).fit(job["train"], job["val"])
     return _report(job, res, keep_history, model_out)
@@ -133,6 +137,7 @@ def run_generalization_batch(
     model_outs: Sequence[str | os.PathLike | None] | None = None,
     periodic: bool = False,
     dissipation_form: str = DEFAULT_DISSIPATION_FORM,
+    qnet: str = DEFAULT_QNET,
     **config: Any,
 ) -> list[dict]:
     """:func:`run_generalization` for several seeds at once, trained as one vectorised
@@ -165,6 +170,7 @@ def run_generalization_batch(
             periodic,
             config,
             dissipation_form,
+            qnet,
         )
         for seed in seeds
     ]
@@ -194,6 +200,7 @@ def _prepare(
     periodic,
     config,
     dissipation_form=DEFAULT_DISSIPATION_FORM,
+    qnet=DEFAULT_QNET,
 ) -> dict:
     t0 = time.perf_counter()
     sys_ = load_system(system, variant=variant)
@@ -203,7 +210,12 @@ def _prepare(
     t_data = time.perf_counter() - t0
     torch.manual_seed(seed)
     net = build_model(
-        model, sys_, hidden=hidden, periodic=periodic, dissipation_form=dissipation_form
+        model,
+        sys_,
+        hidden=hidden,
+        periodic=periodic,
+        dissipation_form=dissipation_form,
+        qnet=qnet,
     )
     cfg = TrainingConfig(epochs=epochs, patience=patience, seed=seed, progress=progress, **config)
     return {
@@ -269,6 +281,8 @@ def _report(job: dict, res, keep_history: bool, model_out, batch: int = 1) -> di
             "periodic": bool(job["periodic"]),
             # the form the model has (None: no learned F̃, e.g. a BBNN)
             "dissipation_form": dissipation_form_of(net),
+            # an SMM-C's configuration networks (None: no learned Cholesky mass matrix)
+            "qnet": qnet_of(net),
             "training": cfg.to_dict(),
         },
         "metrics": {"test_mse": metrics["mse"], **metrics},
@@ -306,6 +320,7 @@ def run_cell(
         kwargs.get("periodic", False),
         variant=kwargs.get("variant", "paper"),
         dissipation_form=kwargs.get("dissipation_form"),
+        qnet=kwargs.get("qnet"),
     )
     kwargs.setdefault("progress", False)
     return run_generalization(
@@ -333,6 +348,7 @@ def run_cells(params: Sequence[dict], results_dir: str = "results") -> list[dict
             kw.get("periodic", False),
             variant=kw.get("variant", "paper"),
             dissipation_form=kw.get("dissipation_form"),
+            qnet=kw.get("qnet"),
         )
         for s in seeds
     ]

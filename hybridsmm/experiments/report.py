@@ -19,7 +19,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from ..builders import LEARNED_FORCE_KINDS
+from ..builders import DEFAULT_QNET, LEARNED_FORCE_KINDS
 from ..components import DEFAULT_DISSIPATION_FORM
 from ..exceptions import DataError
 from ..io import atomic_write
@@ -37,6 +37,7 @@ __all__ = [
     "table1_markdown",
     "model_label",
     "record_form",
+    "record_qnet",
     "write_report",
     "PAPER_TABLE1",
 ]
@@ -77,12 +78,33 @@ def record_form(record: dict) -> str | None:
     return "free" if p.get("model") in LEARNED_FORCE_KINDS else None
 
 
-def model_label(params: dict, form: str | None = None) -> str:
+def record_qnet(record: dict) -> str | None:
+    """An SMM-C record's configuration networks (:func:`hybridsmm.builders.smmc`): the
+    cell's parameter, else the result's record of it, else ``"paper"`` (an SMM-C result
+    written before the option existed); ``None`` for other kinds."""
+    p = record_params(record)
+    if p.get("model") != "smmc":
+        return None
+    if "qnet" in p:
+        return p["qnet"]
+    config = record.get("result", record).get("config")
+    if isinstance(config, dict) and config.get("qnet") is not None:
+        return config["qnet"]
+    return "paper"
+
+
+def model_label(params: dict, form: str | None = None, qnet: str | None = None) -> str:
     """Model label of a record: the kind, ``+periodic`` for periodic angle inputs,
-    ``[<form>]`` for a dissipation form other than the default (see :func:`record_form`)."""
+    ``[<form>]`` for a dissipation form other than the default (see :func:`record_form`),
+    ``[qnet=<qnet>]`` for SMM-C configuration networks other than the default (see
+    :func:`record_qnet`)."""
     model = params.get("model", "?")
     label = f"{model}+periodic" if params.get("periodic") else model
-    return label if form in (None, DEFAULT_DISSIPATION_FORM) else f"{label}[{form}]"
+    if form not in (None, DEFAULT_DISSIPATION_FORM):
+        label = f"{label}[{form}]"
+    if qnet not in (None, DEFAULT_QNET):
+        label = f"{label}[qnet={qnet}]"
+    return label
 
 
 class SeedStats(NamedTuple):
@@ -149,7 +171,7 @@ def generalization_table(
         value = record_value(rec, metric)
         if value is None or not {"system", "model", "n_train"} <= p.keys():
             continue
-        acc[_panel(p)][model_label(p, record_form(rec))][int(p["n_train"])][
+        acc[_panel(p)][model_label(p, record_form(rec), record_qnet(rec))][int(p["n_train"])][
             p.get("seed", f"#{i}")
         ] = value
     return {
@@ -176,7 +198,7 @@ def swingup_table(records: list[dict]) -> dict[str, dict[str, dict[str, tuple]]]
     common = max(set(sizes), key=sizes.count) if sizes else 0
     for rec in records:
         p = record_params(rec)
-        label = model_label(p, record_form(rec))
+        label = model_label(p, record_form(rec), record_qnet(rec))
         n = int(p.get("n_train", 0) or 0)
         if label not in ("true",) and n and n != common:
             label = f"{label}-{n}"
@@ -206,7 +228,8 @@ def _bbnn_of(label: str) -> str:
     return "bbnn+periodic" if "+periodic" in label else "bbnn"
 
 
-#: one colour per model kind in every panel (periodic variants dashed, same colour)
+#: one colour per model kind in every panel (periodic variants dashed, other SMM-C
+#: configuration networks dotted, same colour)
 _MODEL_COLORS = {"bbnn": "C0", "smmc": "C1", "smm": "C2", "prior": "C3", "true": "C7"}
 
 
@@ -250,6 +273,8 @@ def plot_fig2(
             hi = np.array([by_n[n].hi for n in ns])
             color = _MODEL_COLORS.get(_kind_of(model), None)
             style = "s--" if "+periodic" in model else "o-"
+            if "[qnet=" in model:  # an SMM-C with other configuration networks: dotted
+                style = style[0] + ":"
             (line,) = ax.plot(ns, med, style, color=color, label=model)
             ax.errorbar(ns, med, yerr=[med - lo, hi - med], fmt="none", ecolor=line.get_color(),
                         capsize=3, alpha=0.7)  # fmt: skip

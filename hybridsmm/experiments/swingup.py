@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from .. import protocol
-from ..builders import dissipation_form_of
+from ..builders import DEFAULT_QNET, dissipation_form_of, qnet_of
 from ..components import DEFAULT_DISSIPATION_FORM
 from ..exceptions import CheckpointError, InvalidValueError, UnknownNameError
 from ..integrators import RK4
@@ -173,6 +173,7 @@ def run_swingup(
             "max_iterations": max_iterations,
             # the planning model's learned-F̃ form (None: none, e.g. the true model)
             "dissipation_form": dissipation_form_of(net),
+            "qnet": qnet_of(net),
         },
         "J": None if best is None else best.cost,
         "final_distance": None if best is None else best.final_distance,
@@ -272,11 +273,12 @@ def run_cell(
     periodic: bool = False,
     variant: str = "paper",
     dissipation_form: str = DEFAULT_DISSIPATION_FORM,
+    qnet: str = DEFAULT_QNET,
     **kwargs: Any,
 ) -> dict:
     """Sweep cell: swing-up with a model trained by the generalization cell of the same
     ``(system, model, n_train, seed)`` (trained here first if its weights are missing;
-    ``periodic`` and ``dissipation_form`` are then the architecture
+    ``periodic``, ``dissipation_form`` and ``qnet`` are then the architecture
     options of :func:`~hybridsmm.experiments.run_generalization`)."""
     from .generalization import run_generalization
 
@@ -291,6 +293,7 @@ def run_cell(
             periodic,
             variant=variant,
             dissipation_form=dissipation_form,
+            qnet=qnet,
         )
         if not checkpoint.is_file():
             _log.info("no weights at %s: training %s first", checkpoint, model)
@@ -307,10 +310,15 @@ def run_cell(
                 periodic=periodic,
                 variant=variant,
                 dissipation_form=dissipation_form,
+                qnet=qnet,
             )
         # loaded (and checked against the cell's architecture) before any planning
         net = load_trained_model(
-            model, load_system(system, variant=variant), checkpoint, periodic=periodic
+            model,
+            load_system(system, variant=variant),
+            checkpoint,
+            periodic=periodic,
+            qnet=qnet if model == "smmc" else None,
         )
     res = run_swingup(
         system,

@@ -65,6 +65,9 @@ class PinocchioRobot:
         nq: number of generalised coordinates (= Pinocchio's ``nv``).
         joint_names: names of the 1-DoF joints, in coordinate order.
         angle_mask: ``(nq,)`` booleans, True for revolute/continuous joints.
+        base_mask: ``(nq,)`` booleans, True for the joints attached to the world frame.
+            Moving such a joint moves everything it carries rigidly, which leaves the
+            kinetic energy unchanged: the mass matrix does not depend on these coordinates.
         body_names: link name of the body each joint moves, in joint order.
     """
 
@@ -90,6 +93,9 @@ class PinocchioRobot:
         self.joint_names: tuple[str, ...] = tuple(names)
         self.nq: int = model.nv
         self.angle_mask: tuple[bool, ...] = tuple(angle)
+        self.base_mask: tuple[bool, ...] = tuple(
+            int(model.parents[j]) == 0 for j in range(1, model.njoints)
+        )
         self._continuous = np.array(cont)
         # index maps: minimal coordinate i -> Pinocchio q index
         self._idx_q = np.array([model.joints[j].idx_q for j in range(1, model.njoints)])
