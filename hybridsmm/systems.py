@@ -159,7 +159,7 @@ class System:
     def base_joint_mask(self) -> tuple[bool, ...]:
         """Which coordinates belong to joints attached to the world frame, ``(nq,)``
         booleans. The mass matrix :math:`M(q)` does not depend on them (see
-        :attr:`~hybridsmm.pinocchio.PinocchioRobot.base_mask`)."""
+        :class:`~hybridsmm.pinocchio.PinocchioRobot`, ``base_mask``)."""
         return self.robot.base_mask
 
     @property
