@@ -159,17 +159,12 @@ def smmc(
     check_qnet(qnet)
     per = _periodic(periodic, angle_mask, nq)
     q_kw: dict = {"periodic": per}
-    invariant = None
-    if qnet == "sin":
-        if base_mask is not None:
-            invariant = [bool(b) for b in base_mask]
-            if len(invariant) != nq:
-                raise ShapeError(f"base_mask has {len(invariant)} entries for nq={nq}")
-        if per is None:  # raw angles: a sinusoidal first layer, its angle weights per radian
-            rad = [False] * nq if angle_mask is None else [bool(a) for a in angle_mask]
-            if len(rad) != nq:
-                raise ShapeError(f"angle_mask has {len(rad)} entries for nq={nq}")
-            q_kw.update(first_activation="sin", radians=rad)
+    invariant = base_mask if qnet == "sin" else None  # checked by the mass network
+    if qnet == "sin" and per is None:  # raw angles: a sinusoidal first layer, weights per rad
+        rad = [False] * nq if angle_mask is None else [bool(a) for a in angle_mask]
+        if len(rad) != nq:
+            raise ShapeError(f"angle_mask has {len(rad)} entries for nq={nq}")
+        q_kw.update(first_activation="sin", radians=rad)
     return StructuredMechanicalModel(
         CholeskyMassMatrixNet(nq, hidden, activation, diag_init=10.0, invariant=invariant, **q_kw),
         PotentialNet(nq, hidden, activation, **q_kw),

@@ -47,6 +47,20 @@ def _act(name: str, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return h, (z > 0).to(z.dtype)
 
 
+def _input_mask(name: str, values: Sequence[bool] | None, n: int) -> list[bool]:
+    """An ``(n,)`` boolean mask over an MLP's inputs (``None``: all False).
+
+    Raises:
+        ShapeError: if ``values`` does not have ``n`` entries.
+    """
+    mask = [False] * n if values is None else [bool(v) for v in values]
+    if len(mask) != n:
+        raise ShapeError(
+            f"{name} mask has {len(mask)} entries for {n} inputs; pass one bool per input"
+        )
+    return mask
+
+
 def periodic_inputs(periodic: Sequence[bool] | None, nq: int, extra: int = 0) -> list[bool] | None:
     """An MLP ``periodic`` mask for inputs ``[q (nq), extra non-angular inputs]`` from a
     ``(nq,)`` mask over the coordinates (``None`` stays ``None``).
@@ -139,26 +153,11 @@ class MLP(nn.Module):
             raise UnknownNameError(
                 f"unknown activation {activation!r}; valid ones: {list(ACTIVATIONS)}"
             )
-        mask = [False] * in_features if periodic is None else [bool(p) for p in periodic]
-        if len(mask) != in_features:
-            raise ShapeError(
-                f"periodic mask has {len(mask)} entries for {in_features} inputs; pass one "
-                "bool per input"
-            )
+        mask = _input_mask("periodic", periodic, in_features)
         self.periodic = tuple(mask)
-        skip = [False] * in_features if ignore is None else [bool(v) for v in ignore]
-        if len(skip) != in_features:
-            raise ShapeError(
-                f"ignore mask has {len(skip)} entries for {in_features} inputs; pass one "
-                "bool per input"
-            )
+        skip = _input_mask("ignore", ignore, in_features)
         self.ignore = tuple(skip)
-        rad = [False] * in_features if radians is None else [bool(v) for v in radians]
-        if len(rad) != in_features:
-            raise ShapeError(
-                f"radians mask has {len(rad)} entries for {in_features} inputs; pass one "
-                "bool per input"
-            )
+        rad = _input_mask("radians", radians, in_features)
         self.radians = tuple(r and not m and not k for r, m, k in zip(rad, mask, skip, strict=True))
         # features: [non-periodic inputs, cos(periodic), sin(periodic)], ignored ones left out
         lin = [i for i, m in enumerate(mask) if not m and not skip[i]]

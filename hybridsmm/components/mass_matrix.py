@@ -201,9 +201,10 @@ class CholeskyMassMatrixNet(MassMatrix):
             )
         self.nq = nq
         ntri = nq * (nq + 1) // 2
-        if invariant is not None and len(tuple(invariant)) != nq:
+        n_inv = None if invariant is None else len(tuple(invariant))
+        if n_inv not in (None, nq):
             raise ShapeError(
-                f"invariant mask has {len(tuple(invariant))} entries for nq={nq} coordinates; "
+                f"invariant mask has {n_inv} entries for nq={nq} coordinates; "
                 "pass one bool per coordinate, e.g. system.base_joint_mask"
             )
         self.net = MLP(

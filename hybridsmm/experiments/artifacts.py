@@ -62,6 +62,14 @@ QUANTITIES: dict[str, str] = {
 
 
 # ------------------------------------------------------------------ trained models
+#: the dissipation form of a model or result written before the form was recorded (the
+#: paper's free F̃); :func:`load_trained_model` and the report read such files with it
+LEGACY_DISSIPATION_FORM = "free"
+#: the SMM-C networks of a model or result written before ``qnet`` was recorded (the
+#: paper's); :func:`load_trained_model` and the report read such files with it
+LEGACY_QNET = "paper"
+
+
 def model_weights_path(
     results_dir: str | os.PathLike,
     system: str,
@@ -221,13 +229,13 @@ def load_trained_model(
     ):
         raise CheckpointError(f"weights in {path} have malformed hidden widths {hidden!r}")
     # files written before the form was recorded hold the paper's free F̃ (or F)
-    form = build.get("dissipation_form", "free")
+    form = build.get("dissipation_form", LEGACY_DISSIPATION_FORM)
     try:
         check_dissipation_form(form)
     except UnknownNameError as err:
         raise CheckpointError(f"weights in {path} have an {err}") from err
     # SMM-C files written before the option existed hold the paper's networks
-    saved_qnet = build.get("qnet", "paper")
+    saved_qnet = build.get("qnet", LEGACY_QNET)
     if saved_qnet not in QNETS:
         raise CheckpointError(f"weights in {path} have an unknown qnet {saved_qnet!r}")
     if kind == "smmc" and qnet is not None and saved_qnet != qnet:

@@ -24,7 +24,13 @@ from ..components import DEFAULT_DISSIPATION_FORM
 from ..exceptions import DataError
 from ..io import atomic_write
 from ..plotting import save as save_png
-from .artifacts import ResultStore, record_params, record_value
+from .artifacts import (
+    LEGACY_DISSIPATION_FORM,
+    LEGACY_QNET,
+    ResultStore,
+    record_params,
+    record_value,
+)
 
 __all__ = [
     "load_records",
@@ -75,7 +81,7 @@ def record_form(record: dict) -> str | None:
         return None
     if "dissipation_form" in config:
         return config["dissipation_form"]
-    return "free" if p.get("model") in LEARNED_FORCE_KINDS else None
+    return LEGACY_DISSIPATION_FORM if p.get("model") in LEARNED_FORCE_KINDS else None
 
 
 def record_qnet(record: dict) -> str | None:
@@ -90,7 +96,7 @@ def record_qnet(record: dict) -> str | None:
     config = record.get("result", record).get("config")
     if isinstance(config, dict) and config.get("qnet") is not None:
         return config["qnet"]
-    return "paper"
+    return LEGACY_QNET
 
 
 def model_label(params: dict, form: str | None = None, qnet: str | None = None) -> str:

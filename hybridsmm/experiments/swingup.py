@@ -318,7 +318,7 @@ def run_cell(
             load_system(system, variant=variant),
             checkpoint,
             periodic=periodic,
-            qnet=qnet if model == "smmc" else None,
+            qnet=qnet,
         )
     res = run_swingup(
         system,
