@@ -85,11 +85,15 @@ __all__ = [
 ]
 
 
-#: The choices of a fully learned SMM-C's configuration networks (M, V, B of q),
-#: ``"sin"`` (default) or ``"paper"`` (the paper's tanh MLPs of all of q); see :func:`smmc`
-QNETS = ("sin", "paper")
+#: The choices of a fully learned SMM-C's configuration networks (M, V, B of q):
+#: ``"fourier"`` (default), ``"sin"`` or ``"paper"`` (the paper's tanh MLPs of all of q);
+#: see :func:`smmc`
+QNETS = ("fourier", "sin", "paper")
 #: the default of :data:`QNETS`
-DEFAULT_QNET = "sin"
+DEFAULT_QNET = "fourier"
+#: ``qnet="fourier"``: the sinusoidal layer's angle frequencies start in {-1, 0, 1} per
+#: radian, the frequency vectors of the terms of a revolute chain's M(q) and V(q)
+FOURIER_HARMONICS = 1
 
 
 def smmc(
@@ -105,18 +109,26 @@ def smmc(
 ) -> StructuredMechanicalModel:
     """Fully black-box SMM-C: Cholesky-net ``M``, MLP ``V``, MLP ``B``, MLP ``F̃`` (float64).
 
-    Configuration networks (``qnet``). With ``"sin"`` (default), the networks of :math:`q`
-    alone (:math:`M`, :math:`V`, :math:`B`) start with a sinusoidal layer
-    :math:`\\sin(W q + b)` when they see raw angles, and the mass network leaves out the
-    coordinates of ``base_mask``:
+    Configuration networks (``qnet``). With ``"fourier"`` (default) and ``"sin"``, the
+    networks of :math:`q` alone (:math:`M`, :math:`V`, :math:`B`) start with a sinusoidal
+    layer :math:`\\sin(W q + b)` when they see raw angles, and the mass network leaves out
+    the coordinates of ``base_mask``:
 
     * a robot's :math:`M(q)` and :math:`V(q)` are trigonometric in its joint angles, which
       a tanh network of raw angles over the paper's :math:`[-2\\pi, 2\\pi]` fits only slowly
       (two periods of :math:`\\cos q`, and their derivatives for the Coriolis term); a
       sinusoidal layer holds them in a few units. Its weights on the angles are kept per
-      radian (``MLP(radians=...)``), so the initial frequencies are PyTorch's default
-      initialisation per radian, of order one, whatever the spread of the data. It learns
-      its frequencies: the network is not made periodic (that is ``periodic=True``);
+      radian (``MLP(radians=...)``), whatever the spread of the data. With ``"sin"`` they
+      start at PyTorch's default initialisation per radian (of order one, random); with
+      ``"fourier"`` at random integers in :math:`\\{-1, 0, 1\\}` per radian, and the biases
+      uniform on :math:`[-\\pi, \\pi)` (``MLP(harmonics=1)``), so each unit starts as a
+      harmonic :math:`\\sin(n^\\top\\theta + b)` of the joint angles. The entries of a
+      revolute chain's :math:`M` and :math:`V` are sums of such harmonics with :math:`n \\in
+      \\{-1, 0, 1\\}^{n_\\theta}` (the double cart-pole's :math:`M` holds
+      :math:`\\cos\\theta_1`, :math:`\\cos\\theta_2`, :math:`\\cos(\\theta_1 + \\theta_2)`),
+      which random frequencies of order one reach only after a long fit when :math:`M`
+      depends on more than one angle. Both learn their frequencies: the network is not
+      made periodic (that is ``periodic=True``);
     * the mass matrix of a fixed-base tree does not depend on the joints attached to the
       world (:attr:`~hybridsmm.systems.System.base_joint_mask`, which :func:`build_model`
       passes): moving one moves everything it carries rigidly. A network of all of
@@ -149,8 +161,8 @@ def smmc(
             (:math:`-D(q, \\dot q)\\dot q`, :math:`D \\succeq 0`); see
             :class:`~hybridsmm.components.DissipationNet`.
         base_mask: ``(nq,)`` True for coordinates the mass matrix does not depend on (used
-            with ``qnet="sin"``; ``None``: none known).
-        qnet: ``"sin"`` or ``"paper"``, see above.
+            with ``qnet="fourier"`` and ``"sin"``; ``None``: none known).
+        qnet: ``"fourier"``, ``"sin"`` or ``"paper"``, see above.
 
     Raises:
         UnknownNameError: an unknown ``qnet``.
@@ -159,12 +171,14 @@ def smmc(
     check_qnet(qnet)
     per = _periodic(periodic, angle_mask, nq)
     q_kw: dict = {"periodic": per}
-    invariant = base_mask if qnet == "sin" else None  # checked by the mass network
-    if qnet == "sin" and per is None:  # raw angles: a sinusoidal first layer, weights per rad
+    invariant = None if qnet == "paper" else base_mask  # checked by the mass network
+    if qnet != "paper" and per is None:  # raw angles: a sinusoidal first layer, weights per rad
         rad = [False] * nq if angle_mask is None else [bool(a) for a in angle_mask]
         if len(rad) != nq:
             raise ShapeError(f"angle_mask has {len(rad)} entries for nq={nq}")
         q_kw.update(first_activation="sin", radians=rad)
+    if qnet == "fourier":  # recorded on the networks also where periodic inputs leave no effect
+        q_kw["harmonics"] = FOURIER_HARMONICS
     return StructuredMechanicalModel(
         CholeskyMassMatrixNet(nq, hidden, activation, diag_init=10.0, invariant=invariant, **q_kw),
         PotentialNet(nq, hidden, activation, **q_kw),
@@ -229,12 +243,15 @@ def check_qnet(qnet: str) -> str:
 
 
 def qnet_of(model) -> str | None:
-    """Which configuration networks a model's learned Cholesky mass matrix has (``"sin"``:
-    a sinusoidal first layer or base joints left out; ``"paper"``: neither), or ``None``
-    when it has no learned Cholesky mass matrix (a BBNN, a URDF model)."""
+    """Which configuration networks a model's learned Cholesky mass matrix has
+    (``"fourier"``: built with integer first-layer frequencies; ``"sin"``: a sinusoidal
+    first layer or base joints left out; ``"paper"``: neither), or ``None`` when it has no
+    learned Cholesky mass matrix (a BBNN, a URDF model)."""
     nets = [m.net for m in model.modules() if isinstance(m, CholeskyMassMatrixNet)]
     if not nets:
         return None
+    if any(n.harmonics is not None for n in nets):
+        return "fourier"
     sin = any(n.first_activation == "sin" or any(n.ignore) for n in nets)
     return "sin" if sin else "paper"
 
@@ -470,8 +487,9 @@ def build_model(
             effect on ``true``.
         dissipation_form: form of a learned :math:`\\tilde F` or :math:`F` (see
             :func:`smmc`, :func:`smm`); no effect on ``bbnn``, ``true``, ``prior_friction``.
-        qnet: the SMM-C's configuration networks, ``"sin"`` (default) or ``"paper"`` (see
-            :func:`smmc`, which is given the system's base joints); no effect on other kinds.
+        qnet: the SMM-C's configuration networks, ``"fourier"`` (default), ``"sin"`` or
+            ``"paper"`` (see :func:`smmc`, which is given the system's base joints); no
+            effect on other kinds.
 
     Raises:
         UnknownNameError: unknown kind or ``qnet``, listing the valid ones.

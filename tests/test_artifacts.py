@@ -152,7 +152,7 @@ def test_qnet_is_saved_and_rebuilt_and_old_smmc_files_load_as_the_papers(tmp_pat
     before they were (the paper's networks) loads as ``qnet="paper"``."""
     cartpole = load("cartpole")
     x, u = torch.randn(5, 4, dtype=torch.float64), torch.randn(5, 1, dtype=torch.float64)
-    for qnet in ("sin", "paper"):
+    for qnet in ("fourier", "sin", "paper"):
         torch.manual_seed(0)
         net = build_model("smmc", cartpole, hidden=(8,), qnet=qnet)
         assert qnet_of(net) == qnet
@@ -164,14 +164,14 @@ def test_qnet_is_saved_and_rebuilt_and_old_smmc_files_load_as_the_papers(tmp_pat
         assert qnet_of(back) == qnet
         torch.testing.assert_close(back.acceleration(x[:, :2], x[:, 2:], u),
                                    net.acceleration(x[:, :2], x[:, 2:], u), rtol=0, atol=0)  # fmt: skip
-        other = "paper" if qnet == "sin" else "sin"
+        other = "paper" if qnet != "paper" else "sin"
         with pytest.raises(CheckpointError, match=f"qnet='{qnet}', but qnet='{other}'"):
             artifacts.load_trained_model("smmc", cartpole, path, qnet=other)
         del blob["build"]["qnet"]  # as written before the option existed
         torch.save(blob, path)
         if qnet == "paper":
             assert qnet_of(artifacts.load_trained_model("smmc", cartpole, path)) == "paper"
-        else:  # a sin model without its record does not pass for a paper one
+        else:  # a sin or fourier model without its record does not pass for a paper one
             with pytest.raises(CheckpointError, match="do not match"):
                 artifacts.load_trained_model("smmc", cartpole, path)
     blob["build"]["qnet"] = "cosine"
@@ -180,10 +180,11 @@ def test_qnet_is_saved_and_rebuilt_and_old_smmc_files_load_as_the_papers(tmp_pat
         artifacts.load_trained_model("smmc", cartpole, path)
     paths = {
         q: artifacts.model_weights_path("r", "cartpole", "smmc", 64, 0, qnet=q)
-        for q in (None, "sin", "paper")
+        for q in (None, "fourier", "sin", "paper")
     }
-    assert paths[None] == paths["sin"] != paths["paper"]
+    assert paths[None] == paths["fourier"] != paths["sin"] != paths["paper"]
     assert paths["paper"].name == "cartpole_smmc_paper_64_0.pt"
+    assert paths["sin"].name == "cartpole_smmc_sin_64_0.pt"
     assert artifacts.model_weights_path("r", "cartpole", "bbnn", 64, 0, qnet="paper").name == (
         "cartpole_bbnn_64_0.pt"
     )

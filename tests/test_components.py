@@ -24,7 +24,7 @@ import torch
 import hybridsmm as hs
 from hybridsmm import components as C
 from hybridsmm.components._mlp import ACTIVATIONS
-from hybridsmm.exceptions import ShapeError, StructureError, UnknownNameError
+from hybridsmm.exceptions import InvalidValueError, ShapeError, StructureError, UnknownNameError
 from hybridsmm.testing import euler_lagrange_torque
 
 torch.set_num_threads(1)
@@ -117,6 +117,37 @@ def test_mlp_sin_first_layer_is_a_bank_of_sinusoids():
     assert net.activation == "tanh" and net.first_activation == "sin"
     with pytest.raises(UnknownNameError, match="first_activation"):
         C.MLP(2, 3, (6,), first_activation="cos")
+
+
+def test_mlp_harmonics_start_the_radian_columns_at_integer_frequencies_only():
+    """``MLP(harmonics=k)``: the sinusoidal layer's weights on the ``radians`` inputs start
+    at integers in {-k..k}, its biases on [-pi, pi); every other weight is the one the same
+    seed gives without it. Bad values and a non-sinusoidal first layer are refused."""
+    kw = dict(first_activation="sin", radians=(True, False, True))
+    torch.manual_seed(3)
+    plain = C.MLP(3, 2, (200, 7), **kw).double()
+    torch.manual_seed(3)
+    net = C.MLP(3, 2, (200, 7), harmonics=2, **kw).double()
+    W = net.layers[0].weight
+    for col in (0, 2):
+        assert set(W[:, col].tolist()) == {-2.0, -1.0, 0.0, 1.0, 2.0}
+    torch.testing.assert_close(W[:, 1], plain.layers[0].weight[:, 1], rtol=0, atol=0)
+    b = net.layers[0].bias.detach()
+    assert bool((b.abs() <= math.pi).all()) and float(b.abs().max()) > 2.5
+    for a, c in zip(net.layers[1:], plain.layers[1:], strict=True):
+        torch.testing.assert_close(a.weight, c.weight, rtol=0, atol=0)
+    assert net.harmonics == 2 and plain.harmonics is None
+    torch.manual_seed(3)  # periodic angles: no radian columns, nothing changes but the record
+    per = C.MLP(3, 2, (200, 7), periodic=(True, False, True), harmonics=1, **kw).double()
+    torch.manual_seed(3)
+    per0 = C.MLP(3, 2, (200, 7), periodic=(True, False, True), **kw).double()
+    torch.testing.assert_close(per.layers[0].weight, per0.layers[0].weight, rtol=0, atol=0)
+    assert per.harmonics == 1
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(InvalidValueError, match="positive integer"):
+            C.MLP(3, 2, (8,), harmonics=bad, **kw)
+    with pytest.raises(InvalidValueError, match="sinusoidal first layer"):
+        C.MLP(3, 2, (8,), radians=(True, False, False), harmonics=1)
 
 
 def test_periodic_mlp_is_2pi_periodic_and_smooth_in_its_angles_only():

@@ -1,5 +1,7 @@
 """Scale-free learning: data-derived normalisation (hybridsmm.scaling)."""
 
+import math
+
 import pytest
 import torch
 
@@ -239,29 +241,43 @@ def test_radian_inputs_keep_the_function_of_the_raw_angle_through_normalisation(
     assert (net(x) - y0).abs().max() > 1e-3
 
 
-def test_default_smmc_starts_per_radian_and_its_mass_matrix_ignores_the_base_joints():
-    """``build_model("smmc", system)``: after calibration the sinusoidal first layers of
-    M, V, B have their angle weights at PyTorch's initialisation per radian, and M does not
-    depend on the joints attached to the world (the double cart-pole's cart)."""
+def test_default_smmc_starts_at_integer_frequencies_per_radian_and_ignores_the_base_joints():
+    """``build_model("smmc", system)`` (``qnet="fourier"``): after calibration the
+    sinusoidal first layers of M, V, B still have their angle weights at integers in
+    {-1, 0, 1} per radian (the biases started on [-pi, pi)), and M does not depend on the
+    joints attached to the world (the double cart-pole's cart). ``qnet="sin"`` starts at
+    PyTorch's initialisation per radian instead."""
     sys_ = hs.systems.load("double_cartpole")
     ds = sample_transitions(sys_, 256, 0)
     torch.manual_seed(0)
     model = hs.build_model("smmc", sys_)
     nets = [model.mass.net, model.potential.net, model.input.net]
     before = [n.layers[0].weight.detach().clone() for n in nets]
+    for net in nets:
+        b = net.layers[0].bias.detach()
+        assert bool((b >= -math.pi).all() and (b < math.pi).all()) and float(b.std()) > 1.0
     s = calibrate(model, ds)
     for net, W in zip(nets, before, strict=True):
         assert net.first_activation == "sin" and net.radians == sys_.angle_mask
+        assert net.harmonics == 1
         cols = [i for i in range(sys_.nq) if not net.ignore[i]]
         for j, i in enumerate(cols):
             want = W[:, j] * (s.q_scale[i] if sys_.angle_mask[i] else 1.0)
             torch.testing.assert_close(net.layers[0].weight[:, j], want, rtol=1e-13, atol=0)
+            if sys_.angle_mask[i]:  # the frequency per radian
+                f = net.layers[0].weight[:, j] / s.q_scale[i]
+                torch.testing.assert_close(f, f.round(), rtol=0, atol=1e-12)
+                assert set(f.round().tolist()) == {-1.0, 0.0, 1.0}
     assert model.mass.net.ignore == sys_.base_joint_mask == (True, False, False)
     q = ds.x[:16, :3]
     moved = q + torch.tensor([2.5, 0.0, 0.0], dtype=q.dtype)
     torch.testing.assert_close(model.mass.mass_matrix(moved), model.mass.mass_matrix(q),
                                rtol=0, atol=0)  # fmt: skip
+    sin = hs.build_model("smmc", sys_, qnet="sin")
+    W = sin.mass.net.layers[0].weight.detach()  # fan-in 2 (the cart left out)
+    assert sin.mass.net.harmonics is None and sin.mass.net.ignore == sys_.base_joint_mask
+    assert float((W - W.round()).abs().max()) > 0.1 and float(W.abs().max()) <= 2**-0.5
     paper = hs.build_model("smmc", sys_, qnet="paper")
     assert paper.mass.net.layers[0].in_features == 3 and paper.mass.net.first_activation == "tanh"
     with pytest.raises(hs.exceptions.UnknownNameError, match="unknown qnet"):
-        hs.build_model("smmc", sys_, qnet="fourier")
+        hs.build_model("smmc", sys_, qnet="cosine")

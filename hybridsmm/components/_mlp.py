@@ -8,12 +8,13 @@ without ``autograd.grad(create_graph=True)``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
 from torch import nn
 
-from ..exceptions import NonFiniteError, ShapeError, UnknownNameError
+from ..exceptions import InvalidValueError, NonFiniteError, ShapeError, UnknownNameError
 
 ACTIVATIONS = ("tanh", "softplus", "sigmoid", "relu", "sin")
 
@@ -126,6 +127,15 @@ class MLP(nn.Module):
         ignore: optional ``(in_features,)`` mask of inputs the network does not depend on:
             they are left out of the first layer, and their Jacobian and gradient entries
             are exactly zero (e.g. the coordinates a mass matrix is invariant to).
+        harmonics: optional positive integer :math:`k`: the sinusoidal first layer's weights
+            on the ``radians`` inputs start at random integers in :math:`\\{-k, \\dots, k\\}`
+            per radian (uniform), and its biases uniform on :math:`[-\\pi, \\pi)`, so each unit
+            starts as a harmonic :math:`\\sin(n^\\top \\theta + b)` of the joint angles
+            :math:`\\theta` (:math:`n` integer). A revolute chain's mass matrix and potential
+            are sums of such terms, :math:`\\cos(\\theta_i + \\theta_j)` and the like, with
+            :math:`n \\in \\{-1, 0, 1\\}^{n_\\theta}`. The frequencies are still trained (the
+            network is not made periodic). No effect on a network without ``radians``
+            inputs (e.g. periodic ones); recorded as :attr:`harmonics` either way.
 
     Normalisation (:meth:`set_normalization`, identity until set): the network computes
     :math:`y = s_y \\odot \\mathrm{net}\\big((x - \\mu_x) / s_x\\big)` with fixed buffers
@@ -147,6 +157,7 @@ class MLP(nn.Module):
         first_activation: str | None = None,
         ignore: Sequence[bool] | None = None,
         radians: Sequence[bool] | None = None,
+        harmonics: int | None = None,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -182,10 +193,33 @@ class MLP(nn.Module):
             nn.init.zeros_(self.layers[-1].weight)
             if last_bias:
                 nn.init.zeros_(self.layers[-1].bias)
+        if harmonics is not None:
+            if isinstance(harmonics, bool) or not isinstance(harmonics, int) or harmonics < 1:
+                raise InvalidValueError(f"harmonics must be a positive integer, got {harmonics!r}")
+            if any(self.radians) and self.first_activation != "sin":
+                raise InvalidValueError(
+                    "harmonics sets the frequencies of a sinusoidal first layer: pass "
+                    f"first_activation='sin' (got {self.first_activation!r})"
+                )
+        self.harmonics = harmonics
+        self._init_harmonics()
         self.register_buffer("in_shift", torch.zeros(in_features))
         self.register_buffer("in_scale", torch.ones(in_features))
         self.register_buffer("out_scale", torch.ones(out_features))
         self._normalized = False  # identity buffers: skip the two elementwise operations
+
+    @torch.no_grad()
+    def _init_harmonics(self) -> None:
+        """Integer first-layer frequencies on the ``radians`` inputs (see ``harmonics``)."""
+        if self.harmonics is None or not any(self.radians):
+            return
+        first, k = self.layers[0], self.harmonics
+        lin = self._lin_idx.tolist()
+        for i in (j for j, r in enumerate(self.radians) if r):
+            n = torch.randint(-k, k + 1, (first.out_features,))
+            first.weight[:, lin.index(i)] = n.to(first.weight.dtype)  # identity normalisation yet
+        if first.bias is not None:
+            first.bias.uniform_(-math.pi, math.pi)
 
     def _activation_of(self, i: int) -> str:
         """Activation of hidden layer ``i`` (0: the first)."""

@@ -173,6 +173,8 @@ class CholeskyMassMatrixNet(MassMatrix):
             ``"sin"``: sinusoidal features, see :class:`~hybridsmm.components.MLP`).
         radians: optional ``(nq,)`` mask of raw angles whose first-layer weights are kept per
             radian by the normalisation (see :class:`~hybridsmm.components.MLP`).
+        harmonics: optional integer frequencies of a sinusoidal first layer on the
+            ``radians`` inputs at initialisation (see :class:`~hybridsmm.components.MLP`).
         invariant: optional ``(nq,)`` mask of coordinates :math:`M` does not depend on: the
             network leaves them out, and :math:`\partial M/\partial q_i = 0` for them exactly.
             The mass matrix of a fixed-base tree does not depend on the joints attached to the
@@ -191,6 +193,7 @@ class CholeskyMassMatrixNet(MassMatrix):
         periodic: Sequence[bool] | None = None,
         first_activation: str | None = None,
         radians: Sequence[bool] | None = None,
+        harmonics: int | None = None,
         invariant: Sequence[bool] | None = None,
     ):
         super().__init__()
@@ -215,6 +218,7 @@ class CholeskyMassMatrixNet(MassMatrix):
             periodic=periodic_inputs(periodic, nq),
             first_activation=first_activation,
             radians=radians,
+            harmonics=harmonics,
             ignore=invariant,
         )
         self.eps = 0.0 if psd else float(eps)

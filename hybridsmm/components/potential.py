@@ -63,6 +63,8 @@ class PotentialNet(Potential):
             ``"sin"``: sinusoidal features, see :class:`~hybridsmm.components.MLP`).
         radians: optional ``(nq,)`` mask of raw angles whose first-layer weights are kept per
             radian by the normalisation (see :class:`~hybridsmm.components.MLP`).
+        harmonics: optional integer frequencies of a sinusoidal first layer on the
+            ``radians`` inputs at initialisation (see :class:`~hybridsmm.components.MLP`).
     """
 
     def __init__(
@@ -73,6 +75,7 @@ class PotentialNet(Potential):
         periodic: Sequence[bool] | None = None,
         first_activation: str | None = None,
         radians: Sequence[bool] | None = None,
+        harmonics: int | None = None,
     ):
         super().__init__()
         self.nq = nq
@@ -84,6 +87,7 @@ class PotentialNet(Potential):
             periodic=periodic_inputs(periodic, nq),
             first_activation=first_activation,
             radians=radians,
+            harmonics=harmonics,
         )
 
     def potential(self, q: torch.Tensor) -> torch.Tensor:

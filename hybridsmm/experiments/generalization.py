@@ -91,7 +91,7 @@ def run_generalization(
             :func:`hybridsmm.builders.smmc`; the paper: raw angles).
         dissipation_form: form of a learned :math:`\\tilde F` (``"passive"``, ``"rest"``,
             ``"free"``: the paper's; see :class:`~hybridsmm.components.DissipationNet`).
-        qnet: an SMM-C's configuration networks (``"sin"``, ``"paper"``; see
+        qnet: an SMM-C's configuration networks (``"fourier"``, ``"sin"``, ``"paper"``; see
             :func:`hybridsmm.builders.smmc`).
         **config: further :class:`~hybridsmm.training.TrainingConfig` fields.
 
