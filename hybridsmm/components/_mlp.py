@@ -135,7 +135,7 @@ class MLP(nn.Module):
             are sums of such terms, :math:`\\cos(\\theta_i + \\theta_j)` and the like, with
             :math:`n \\in \\{-1, 0, 1\\}^{n_\\theta}`. The frequencies are still trained (the
             network is not made periodic). No effect on a network without ``radians``
-            inputs (e.g. periodic ones); recorded as :attr:`harmonics` either way.
+            inputs (e.g. periodic ones); recorded as the attribute ``harmonics`` either way.
 
     Normalisation (:meth:`set_normalization`, identity until set): the network computes
     :math:`y = s_y \\odot \\mathrm{net}\\big((x - \\mu_x) / s_x\\big)` with fixed buffers

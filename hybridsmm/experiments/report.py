@@ -13,6 +13,7 @@ import json
 import logging
 import math
 import os
+import re
 from collections import defaultdict
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -237,6 +238,9 @@ def _bbnn_of(label: str) -> str:
 #: one colour per model kind in every panel (periodic variants dashed, other SMM-C
 #: configuration networks dotted, same colour)
 _MODEL_COLORS = {"bbnn": "C0", "smmc": "C1", "smm": "C2", "prior": "C3", "true": "C7"}
+#: line styles of SMM-C cells with non-default configuration networks in Fig. 2 (drawn
+#: faded, without their band): the paper's dotted, the earlier ``"sin"`` dash-dotted
+_OTHER_QNET_LINES = {"paper": ":", "sin": "-."}
 
 
 def plot_fig2(
@@ -279,12 +283,14 @@ def plot_fig2(
             hi = np.array([by_n[n].hi for n in ns])
             color = _MODEL_COLORS.get(_kind_of(model), None)
             style = "s--" if "+periodic" in model else "o-"
-            if "[qnet=" in model:  # an SMM-C with other configuration networks: dotted
-                style = style[0] + ":"
-            (line,) = ax.plot(ns, med, style, color=color, label=model)
+            other = re.search(r"\[qnet=(\w+)\]", model)  # an SMM-C's earlier networks: faded
+            alpha = 0.55 if other else 1.0
+            if other:
+                style = style[0] + _OTHER_QNET_LINES.get(other.group(1), ":")
+            (line,) = ax.plot(ns, med, style, color=color, label=model, alpha=alpha)
             ax.errorbar(ns, med, yerr=[med - lo, hi - med], fmt="none", ecolor=line.get_color(),
-                        capsize=3, alpha=0.7)  # fmt: skip
-            if len(ns) > 1:
+                        capsize=3, alpha=0.7 * alpha)  # fmt: skip
+            if len(ns) > 1 and not other:
                 ax.fill_between(ns, lo, hi, color=line.get_color(), alpha=0.12)
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
