@@ -208,16 +208,20 @@ class MLP(nn.Module):
         self.register_buffer("out_scale", torch.ones(out_features))
         self._normalized = False  # identity buffers: skip the two elementwise operations
 
+    def _radian_columns(self) -> list[tuple[int, int]]:
+        """``(input index, first-layer column)`` of each ``radians`` input."""
+        lin = self._lin_idx.tolist()
+        return [(i, lin.index(i)) for i, r in enumerate(self.radians) if r]
+
     @torch.no_grad()
     def _init_harmonics(self) -> None:
         """Integer first-layer frequencies on the ``radians`` inputs (see ``harmonics``)."""
         if self.harmonics is None or not any(self.radians):
             return
         first, k = self.layers[0], self.harmonics
-        lin = self._lin_idx.tolist()
-        for i in (j for j, r in enumerate(self.radians) if r):
+        for _, col in self._radian_columns():
             n = torch.randint(-k, k + 1, (first.out_features,))
-            first.weight[:, lin.index(i)] = n.to(first.weight.dtype)  # identity normalisation yet
+            first.weight[:, col] = n.to(first.weight.dtype)  # identity normalisation yet
         if first.bias is not None:
             first.bias.uniform_(-math.pi, math.pi)
 
@@ -280,9 +284,7 @@ class MLP(nn.Module):
         if not any(self.radians):
             return
         first = self.layers[0]
-        lin = self._lin_idx.tolist()
-        for i in (k for k, r in enumerate(self.radians) if r):
-            col = lin.index(i)
+        for i, col in self._radian_columns():
             w = first.weight[:, col]
             w_raw = w / old_scale[i].to(w.dtype)  # the weight per unit of the raw input
             if first.bias is not None:
