@@ -48,11 +48,13 @@ from .components import (
     DissipationNet,
     DissipationSum,
     ForceNet,
+    GramMassMatrixNet,
     InputMatrix,
     InputMatrixNet,
     InputMatrixSum,
     JointArmature,
     JointFriction,
+    MassMatrix,
     MassMatrixSum,
     PinocchioMassMatrix,
     PinocchioPotential,
@@ -86,11 +88,11 @@ __all__ = [
 
 
 #: The choices of a fully learned SMM-C's configuration networks (M, V, B of q):
-#: ``"fourier"`` (default), ``"sin"`` or ``"paper"`` (the paper's tanh MLPs of all of q);
-#: see :func:`smmc`
-QNETS = ("fourier", "sin", "paper")
+#: ``"gram"`` (default), ``"fourier"``, ``"sin"`` or ``"paper"`` (the paper's tanh MLPs of
+#: all of q); see :func:`smmc`
+QNETS = ("gram", "fourier", "sin", "paper")
 #: the default of :data:`QNETS`
-DEFAULT_QNET = "fourier"
+DEFAULT_QNET = "gram"
 #: ``qnet="fourier"``: the sinusoidal layer's angle frequencies start in {-1, 0, 1} per
 #: radian, the frequency vectors of the terms of a revolute chain's M(q) and V(q)
 FOURIER_HARMONICS = 1
@@ -107,9 +109,23 @@ def smmc(
     base_mask: Sequence[bool] | None = None,
     qnet: str = DEFAULT_QNET,
 ) -> StructuredMechanicalModel:
-    """Fully black-box SMM-C: Cholesky-net ``M``, MLP ``V``, MLP ``B``, MLP ``F̃`` (float64).
+    """Fully black-box SMM-C: learned ``M``, MLP ``V``, MLP ``B``, MLP ``F̃`` (float64).
 
-    Configuration networks (``qnet``). With ``"fourier"`` (default) and ``"sin"``, the
+    Configuration networks (``qnet``). With ``"gram"`` (default) the mass matrix is a Gram
+    matrix :math:`M(q) = R\\,(A(q)^\\top A(q) + \\epsilon I)\\,R` of a factor that is one
+    layer of ``hidden[0]`` harmonics of the joint angles and a linear read-out, ``6 nq``
+    rows (:class:`~hybridsmm.components.GramMassMatrixNet`): the form every rigid-body
+    tree's mass matrix has exactly, with six rows per body and products of
+    :math:`\\cos\\theta_i, \\sin\\theta_i` to the first power in the factor. :math:`V` and
+    :math:`B` are those of ``"fourier"``. This replaces the paper's deep Cholesky network
+    of :math:`M` (a deviation from its widths for that one network): a Cholesky factor of
+    trigonometric sums holds square roots and quotients of them, which a deep network fits
+    from few samples only roughly, and the Coriolis term, from :math:`\\partial M/\\partial
+    q` times :math:`\\dot q^2`, magnifies the misfit. Fitted by regression to the double
+    cart-pole's true :math:`M` at 230 positions (2000 steps), the ``"fourier"`` network's
+    Coriolis force was off by 27 % (RMS) on fresh states, the Gram factor's by 0.5 %.
+
+    With ``"fourier"`` and ``"sin"``, the
     networks of :math:`q` alone (:math:`M`, :math:`V`, :math:`B`) start with a sinusoidal
     layer :math:`\\sin(W q + b)` when they see raw angles, and the mass network leaves out
     the coordinates of ``base_mask``:
@@ -137,8 +153,9 @@ def smmc(
     ``"paper"`` is the paper's: tanh MLPs of all of :math:`q`. The measured effect is on
     the docs' results page.
 
-    Initialisation: :math:`L(q) \\approx 10 I` (``diag_init=10``, the positive-definite
-    counterpart of the authors' ``+10`` on the raw diagonal) and :math:`\\tilde F = 0`
+    Initialisation: the Cholesky networks start at :math:`L(q) \\approx 10 I`
+    (``diag_init=10``, the positive-definite counterpart of the authors' ``+10`` on the raw
+    diagonal), the Gram factor at :math:`A \\approx [I; 0]`, and :math:`\\tilde F = 0`
     (zero last layer; the systems are frictionless and the authors' control-affine model
     had no :math:`\\tilde F` at all). Both are init-only: the model class is unchanged. With
     the default init (:math:`L \\approx 0.7 I`, random :math:`\\tilde F`) the Furuta SMM-C at
@@ -161,8 +178,8 @@ def smmc(
             (:math:`-D(q, \\dot q)\\dot q`, :math:`D \\succeq 0`); see
             :class:`~hybridsmm.components.DissipationNet`.
         base_mask: ``(nq,)`` True for coordinates the mass matrix does not depend on (used
-            with ``qnet="fourier"`` and ``"sin"``; ``None``: none known).
-        qnet: ``"fourier"``, ``"sin"`` or ``"paper"``, see above.
+            with every ``qnet`` but ``"paper"``; ``None``: none known).
+        qnet: ``"gram"``, ``"fourier"``, ``"sin"`` or ``"paper"``, see above.
 
     Raises:
         UnknownNameError: an unknown ``qnet``.
@@ -177,10 +194,23 @@ def smmc(
         if len(rad) != nq:
             raise ShapeError(f"angle_mask has {len(rad)} entries for nq={nq}")
         q_kw.update(first_activation="sin", radians=rad)
-    if qnet == "fourier":  # recorded on the networks also where periodic inputs leave no effect
+    if qnet in ("gram", "fourier"):  # recorded also where periodic inputs leave no effect
         q_kw["harmonics"] = FOURIER_HARMONICS
+    if qnet == "gram":
+        mass: MassMatrix = GramMassMatrixNet(
+            nq,
+            hidden[0],
+            periodic=per,
+            radians=q_kw.get("radians"),
+            harmonics=FOURIER_HARMONICS,
+            invariant=invariant,
+        )
+    else:
+        mass = CholeskyMassMatrixNet(
+            nq, hidden, activation, diag_init=10.0, invariant=invariant, **q_kw
+        )
     return StructuredMechanicalModel(
-        CholeskyMassMatrixNet(nq, hidden, activation, diag_init=10.0, invariant=invariant, **q_kw),
+        mass,
         PotentialNet(nq, hidden, activation, **q_kw),
         input_matrix=InputMatrixNet(nq, nu, hidden, activation, **q_kw),
         dissipation=DissipationNet(
@@ -243,10 +273,13 @@ def check_qnet(qnet: str) -> str:
 
 
 def qnet_of(model) -> str | None:
-    """Which configuration networks a model's learned Cholesky mass matrix has
-    (``"fourier"``: built with integer first-layer frequencies; ``"sin"``: a sinusoidal
-    first layer or base joints left out; ``"paper"``: neither), or ``None`` when it has no
-    learned Cholesky mass matrix (a BBNN, a URDF model)."""
+    """Which configuration networks a model's learned mass matrix has: ``"gram"`` (a
+    :class:`~hybridsmm.components.GramMassMatrixNet`) or, for a Cholesky network,
+    ``"fourier"`` (integer first-layer frequencies), ``"sin"`` (a sinusoidal first layer or
+    base joints left out) or ``"paper"`` (neither); ``None`` when it has no learned mass
+    matrix (a BBNN, a URDF model)."""
+    if any(isinstance(m, GramMassMatrixNet) for m in model.modules()):
+        return "gram"
     nets = [m.net for m in model.modules() if isinstance(m, CholeskyMassMatrixNet)]
     if not nets:
         return None
@@ -487,9 +520,9 @@ def build_model(
             effect on ``true``.
         dissipation_form: form of a learned :math:`\\tilde F` or :math:`F` (see
             :func:`smmc`, :func:`smm`); no effect on ``bbnn``, ``true``, ``prior_friction``.
-        qnet: the SMM-C's configuration networks, ``"fourier"`` (default), ``"sin"`` or
-            ``"paper"`` (see :func:`smmc`, which is given the system's base joints); no
-            effect on other kinds.
+        qnet: the SMM-C's configuration networks, ``"gram"`` (default), ``"fourier"``,
+            ``"sin"`` or ``"paper"`` (see :func:`smmc`, which is given the system's base
+            joints); no effect on other kinds.
 
     Raises:
         UnknownNameError: unknown kind or ``qnet``, listing the valid ones.

@@ -307,10 +307,11 @@ def _add_generalization(sub) -> None:
         "--qnet",
         choices=QNETS,
         default=DEFAULT_QNET,
-        help="an SMM-C's networks of q (M, V, B): fourier (sinusoidal first layer on raw "
-        "angles, frequencies started at integers per radian; mass matrix free of the base "
-        "joints), sin (the same, frequencies at PyTorch's default init) or paper (tanh MLPs "
-        "of all of q) (default: %(default)s)",
+        help="an SMM-C's networks of q (M, V, B): gram (M = A(q)^T A(q) with A one layer of "
+        "harmonics of the joint angles; V and B as fourier), fourier (sinusoidal first layer "
+        "on raw angles, frequencies started at integers per radian; mass matrix free of the "
+        "base joints), sin (the same, frequencies at PyTorch's default init) or paper (tanh "
+        "MLPs of all of q) (default: %(default)s)",
     )
     p.add_argument(
         "--plot",

@@ -64,6 +64,7 @@ from .components import (
     CholeskyMassMatrixNet,
     DissipationNet,
     ForceNet,
+    GramMassMatrixNet,
     InputMatrixNet,
     JointArmature,
     JointFriction,
@@ -177,9 +178,7 @@ def _floored(s: torch.Tensor) -> torch.Tensor:
 def _nets(model: DynamicsModel):
     """Every network-backed term of ``model`` (sums included), by kind."""
     for m in model.modules():
-        if isinstance(
-            m, CholeskyMassMatrixNet | PotentialNet | InputMatrixNet | DissipationNet | ForceNet
-        ):
+        if isinstance(m, _NET_TERMS):
             yield m
     if isinstance(model, BlackBoxModel):
         yield model
@@ -239,7 +238,7 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
     # 1. learned mass matrices: inputs standardised, then rows scaled so that the (learned
     #    part of the) mass matrix starts at diag(1 / (s_a ell)) whatever its diag_init
     for m in nets:
-        if isinstance(m, CholeskyMassMatrixNet):
+        if isinstance(m, _MASS_NETS):
             m.net.set_normalization(s.q_shift, s.q_scale)
             if not m.psd:
                 d = torch.diagonal(m.cholesky(q), dim1=-2, dim2=-1).abs().mean(0).double()
@@ -248,7 +247,7 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
     # 1b. a learned mass matrix beside known force terms (a URDF's gravity, a known input
     #     matrix): those fix the energy unit, so the mass matrix is rescaled by the one
     #     factor that matches them, κ M0 q̈ ≈ Bu + F̃ - ∇V over the data
-    learned = [m for m in nets if isinstance(m, CholeskyMassMatrixNet) and not m.psd]
+    learned = [m for m in nets if isinstance(m, _MASS_NETS) and not m.psd]
     if learned and not _known(model.mass) and _has_known_force_terms(model):
         kappa = _mass_unit(model, x, u, xn, float(dataset.dt), dtype)
         if kappa is not None:
@@ -302,7 +301,8 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
     return s
 
 
-_NET_TERMS = (CholeskyMassMatrixNet, PotentialNet, InputMatrixNet, DissipationNet, ForceNet)
+_MASS_NETS = (CholeskyMassMatrixNet, GramMassMatrixNet)
+_NET_TERMS = (*_MASS_NETS, PotentialNet, InputMatrixNet, DissipationNet, ForceNet)
 
 
 def _known(term):

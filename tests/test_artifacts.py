@@ -9,8 +9,10 @@ import pytest
 import torch
 
 from hybridsmm.builders import (
+    DEFAULT_QNET,
     LEARNED_FORCE_KINDS,
     MODEL_KINDS,
+    QNETS,
     build_model,
     dissipation_form_of,
     qnet_of,
@@ -152,7 +154,7 @@ def test_qnet_is_saved_and_rebuilt_and_old_smmc_files_load_as_the_papers(tmp_pat
     before they were (the paper's networks) loads as ``qnet="paper"``."""
     cartpole = load("cartpole")
     x, u = torch.randn(5, 4, dtype=torch.float64), torch.randn(5, 1, dtype=torch.float64)
-    for qnet in ("fourier", "sin", "paper"):
+    for qnet in QNETS:
         torch.manual_seed(0)
         net = build_model("smmc", cartpole, hidden=(8,), qnet=qnet)
         assert qnet_of(net) == qnet
@@ -171,7 +173,7 @@ def test_qnet_is_saved_and_rebuilt_and_old_smmc_files_load_as_the_papers(tmp_pat
         torch.save(blob, path)
         if qnet == "paper":
             assert qnet_of(artifacts.load_trained_model("smmc", cartpole, path)) == "paper"
-        else:  # a sin or fourier model without its record does not pass for a paper one
+        else:  # a gram, sin or fourier model without its record does not pass for a paper one
             with pytest.raises(CheckpointError, match="do not match"):
                 artifacts.load_trained_model("smmc", cartpole, path)
     blob["build"]["qnet"] = "cosine"
@@ -180,9 +182,11 @@ def test_qnet_is_saved_and_rebuilt_and_old_smmc_files_load_as_the_papers(tmp_pat
         artifacts.load_trained_model("smmc", cartpole, path)
     paths = {
         q: artifacts.model_weights_path("r", "cartpole", "smmc", 64, 0, qnet=q)
-        for q in (None, "fourier", "sin", "paper")
+        for q in (None, *QNETS)
     }
-    assert paths[None] == paths["fourier"] != paths["sin"] != paths["paper"]
+    assert paths[None] == paths[DEFAULT_QNET] == paths["gram"]
+    assert len({paths[q] for q in QNETS}) == len(QNETS)
+    assert paths["fourier"].name == "cartpole_smmc_fourier_64_0.pt"
     assert paths["paper"].name == "cartpole_smmc_paper_64_0.pt"
     assert paths["sin"].name == "cartpole_smmc_sin_64_0.pt"
     assert artifacts.model_weights_path("r", "cartpole", "bbnn", 64, 0, qnet="paper").name == (

@@ -244,6 +244,112 @@ def test_pinocchio_coriolis_matches_euler_lagrange_finite_differences():
     assert float((ours - tau_el).abs().max() / tau_el.abs().max()) < 1e-8
 
 
+def _gram(seed=0, **kw):
+    """A Gram mass network of the double cart-pole's layout, normalised and row-scaled as a
+    calibrated one is."""
+    torch.manual_seed(seed)
+    kw = {"radians": (False, True, True), "invariant": (True, False, False)} | kw
+    mass = C.GramMassMatrixNet(3, 16, **kw).double()
+    mass.net.set_normalization(_rand(3, seed=seed + 1), 1.0 + _rand(3, seed=seed + 2).abs())
+    mass.set_row_scale(torch.tensor([0.3, 0.5, 2.0], dtype=D))
+    return mass
+
+
+@pytest.mark.parametrize(
+    "kw", [{}, {"rank": 3}, {"periodic": (False, True, True), "radians": None}]
+)
+def test_gram_net_coriolis_matches_autograd_and_euler_lagrange(kw):
+    """The Gram network's closed-form C q̇ equals the autograd reference and the
+    Euler-Lagrange torque by finite differences; both are differentiable (gradcheck)."""
+    mass = _gram(**kw)
+    with torch.no_grad():  # away from the start [I; 0], so that M varies strongly with q
+        mass.net.layers[-1].weight.mul_(4.0)
+    q, v = _rand(3, 4, 3, seed=1, scale=6.0), _rand(3, 4, 3, seed=2, scale=6.0)
+    ref = C.coriolis_force_autograd(mass.mass_matrix, q, v, create_graph=False)
+    torch.testing.assert_close(mass.coriolis_force(q, v), ref, rtol=1e-11, atol=1e-11)
+    L, cv = mass.cholesky_and_coriolis(q, v)
+    torch.testing.assert_close(L @ L.transpose(-1, -2), mass.mass_matrix(q), rtol=1e-12, atol=0)
+    torch.testing.assert_close(cv, ref, rtol=1e-11, atol=1e-11)
+    pot = C.PotentialNet(3, (8,)).double()
+    q0, v0, a = _rand(8, 3, seed=3), _rand(8, 3, seed=4), _rand(8, 3, seed=5)
+    tau_el = euler_lagrange_torque(mass.mass_matrix, pot.potential, q0, v0, a)
+    with torch.no_grad():
+        ours = (mass.mass_matrix(q0) @ a.unsqueeze(-1)).squeeze(-1) + mass.coriolis_force(q0, v0)
+        ours = ours + pot.gradient(q0)
+    assert float((ours - tau_el).abs().max() / tau_el.abs().max().clamp_min(1.0)) < 1e-8
+    x = _rand(3, seed=6).requires_grad_(True)
+    vv = _rand(3, seed=7).requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda a, b: mass.coriolis_force(a, b), (x, vv))
+    assert torch.autograd.gradcheck(mass.mass_matrix, (x,))
+    # the base joint: M and C q̇ do not depend on it
+    moved = q + torch.tensor([2.5, 0.0, 0.0], dtype=D)
+    if kw.get("radians", ()) is not None:
+        torch.testing.assert_close(mass.mass_matrix(moved), mass.mass_matrix(q), rtol=0, atol=0)
+
+
+def test_gram_net_holds_the_cart_pole_mass_matrix_exactly():
+    """Rigid-body truth: with two harmonics (cos θ, sin θ) and four rows, the cart-pole's
+    M(θ) = AᵀA holds exactly (cart; pole COM velocity along x and z; pole rotation), and the
+    network's M and C q̇ equal Pinocchio's."""
+    pin = C.PinocchioMassMatrix(_system("cartpole").robot)
+    th0 = torch.zeros(1, 2, dtype=D)
+    sign = float(torch.sign(pin.mass_matrix(th0)[0, 0, 1]))  # the URDF's axis convention
+    mass = C.GramMassMatrixNet(
+        2, 2, rank=4, eps=1e-300, radians=(False, True), invariant=(True, False)
+    ).double()
+    r10 = math.sqrt(10.0)
+    with torch.no_grad():
+        first, last = mass.net.layers
+        first.weight.copy_(torch.ones(2, 1, dtype=D))  # per radian (identity normalisation)
+        first.bias.copy_(torch.tensor([math.pi / 2, 0.0], dtype=D))  # units: cos θ, sin θ
+        a0 = torch.tensor([[1.0, 0.0], [r10, 0.0], [0.0, 0.0], [0.0, 1.0]], dtype=D)
+        last.bias.copy_(a0.reshape(-1))
+        w = torch.zeros(4, 2, 2, dtype=D)  # (row, column, unit)
+        w[1, 1, 0] = sign * 0.5 * r10  # √m (ẋ + l cos θ θ̇)
+        w[2, 1, 1] = 0.5 * r10  # √m (l sin θ θ̇)
+        last.weight.copy_(w.reshape(8, 2))
+    q, v = _rand(50, 2, seed=1, scale=7.0), _rand(50, 2, seed=2, scale=7.0)
+    torch.testing.assert_close(mass.mass_matrix(q), pin.mass_matrix(q), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(mass.coriolis_force(q, v), pin.coriolis_force(q, v),
+                               rtol=1e-10, atol=1e-10)  # fmt: skip
+
+
+def test_gram_net_is_positive_definite_even_when_its_factor_vanishes():
+    """M = R(AᵀA + εI)R ⪰ ε R²: with the factor zero M is exactly ε R², and with a large
+    random factor its eigenvalues stay above that bound."""
+    mass = _gram(eps=1e-6)
+    r2 = mass.row_scale.to(D) ** 2
+    q = _rand(64, 3, scale=1e3)
+    with torch.no_grad():
+        for p in mass.net.layers[-1].parameters():
+            p.zero_()
+    torch.testing.assert_close(mass.mass_matrix(q), torch.diag_embed(1e-6 * r2).expand(64, 3, 3),
+                               rtol=1e-15, atol=0)  # fmt: skip
+    assert bool((torch.linalg.cholesky_ex(mass.mass_matrix(q))[1] == 0).all())
+    with torch.no_grad():
+        mass.net.layers[-1].weight.normal_(0.0, 30.0)
+    Rinv = torch.diag(1.0 / mass.row_scale.to(D))
+    with torch.no_grad():
+        lam = torch.linalg.eigvalsh(Rinv @ mass.mass_matrix(q) @ Rinv)
+    assert float(lam.min()) >= 1e-6 * (1 - 1e-6)
+    assert mass.cholesky(q).shape == (64, 3, 3)
+
+
+def test_gram_net_rejects_bad_arguments():
+    with pytest.raises(ShapeError, match="rank=2 < nq=3"):
+        C.GramMassMatrixNet(3, rank=2)
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(InvalidValueError, match="eps must be positive"):
+            C.GramMassMatrixNet(2, eps=bad)
+    with pytest.raises(ShapeError, match="invariant mask has 1 entries"):
+        C.GramMassMatrixNet(2, invariant=(True,))
+    with pytest.raises(InvalidValueError, match="harmonics must be a positive integer"):
+        C.GramMassMatrixNet(2, radians=(True, True), harmonics=0)
+    with pytest.raises(ShapeError, match="row scale"):
+        C.GramMassMatrixNet(2).set_row_scale(torch.tensor([1.0, -1.0]))
+    assert C.GramMassMatrixNet(4).rank == 24  # six rows per body by default
+
+
 def test_cholesky_net_is_positive_definite_everywhere():
     torch.manual_seed(0)
     mass = C.CholeskyMassMatrixNet(3, eps=1e-3).double()

@@ -72,6 +72,13 @@ MASS = {
     "cholesky_net_periodic": lambda: C.CholeskyMassMatrixNet(
         3, (16,), periodic=(True, False, True), diag_init=3.0
     ).double(),
+    "gram_net_nq1": lambda: C.GramMassMatrixNet(1, 8, radians=(True,)).double(),
+    "gram_net_nq3_base_free": lambda: C.GramMassMatrixNet(
+        3, 16, radians=(False, True, True), invariant=(True, False, False)
+    ).double(),
+    "gram_net_periodic": lambda: C.GramMassMatrixNet(
+        3, 16, rank=4, periodic=(True, False, True)
+    ).double(),
     **{f"pinocchio_{s}": (lambda s=s: C.PinocchioMassMatrix(_robot(s))) for s in ALL_SYSTEMS},
     "constant_fixed": lambda: C.ConstantMassMatrix([[2.0, 0.3], [0.3, 1.0]]),
     "constant_learnable": lambda: C.ConstantMassMatrix([[2.0, 0.3], [0.3, 1.0]], learnable=True),

@@ -207,8 +207,12 @@ def test_builders_widths_dtype_and_learnable_terms():
     assert hs.paper_widths("double_cartpole") == ((64,) * 4, (256,) * 4)
     dc = _system("double_cartpole")
     smmc = hs.build_model("smmc", dc)
-    widths = [layer.out_features for layer in smmc.mass.net.layers[:-1]]
+    widths = [layer.out_features for layer in smmc.potential.net.layers[:-1]]
     assert widths == [64] * 4
+    # the Gram mass network: one layer of the first width's harmonics, 6 nq rows
+    assert [layer.out_features for layer in smmc.mass.net.layers] == [64, 18 * 3]
+    paper = hs.build_model("smmc", dc, qnet="paper")
+    assert [layer.out_features for layer in paper.mass.net.layers[:-1]] == [64] * 4
     bb = hs.build_model("bbnn", dc)
     assert [layer.out_features for layer in bb.net.layers[:-1]] == [256] * 4
     for kind in hs.MODEL_KINDS:

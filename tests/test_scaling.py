@@ -175,11 +175,13 @@ def test_fully_learned_force_terms_get_the_whole_force_scale():
 
 
 # ------------------------------------------- a learned mass matrix beside known force terms
-def test_learned_mass_beside_a_known_input_starts_at_the_true_mass_in_closed_form():
+@pytest.mark.parametrize("kind", ["cholesky", "gram"])
+def test_learned_mass_beside_a_known_input_starts_at_the_true_mass_in_closed_form(kind):
     """1-DoF, q̈ = u / m with a known unit input: a constant learned mass matrix (network
     weights zero) is rescaled to exactly m, whatever its data-derived start."""
     from hybridsmm.components import (
         CholeskyMassMatrixNet,
+        GramMassMatrixNet,
         SelectionInputMatrix,
         ZeroPotential,
     )
@@ -192,10 +194,15 @@ def test_learned_mass_beside_a_known_input_starts_at_the_true_mass_in_closed_for
     x = torch.cat([q, v], -1)
     xn = torch.cat([q + v * dt + 0.5 * a * dt**2, v + a * dt], -1)
     ds = TransitionDataset.from_arrays(x, u, xn, dt, angle_mask=[False])
-    mass = CholeskyMassMatrixNet(1, (8,))
+    if kind == "cholesky":
+        mass = CholeskyMassMatrixNet(1, (8,))
+        params = list(mass.net.parameters())
+    else:
+        mass = GramMassMatrixNet(1, 8, radians=(True,))
+        params = [mass.net.layers[0].weight]  # constant harmonics sin(b): A(q) constant
     with torch.no_grad():
-        for p in mass.net.parameters():
-            p.zero_()  # L(q) constant: M0 q̈ ∝ u exactly
+        for p in params:
+            p.zero_()  # M(q) constant: M0 q̈ ∝ u exactly
     model = hs.models.StructuredMechanicalModel(
         mass, ZeroPotential(1), input_matrix=SelectionInputMatrix(1, [0])
     ).double()
@@ -241,16 +248,23 @@ def test_radian_inputs_keep_the_function_of_the_raw_angle_through_normalisation(
     assert (net(x) - y0).abs().max() > 1e-3
 
 
-def test_default_smmc_starts_at_integer_frequencies_per_radian_and_ignores_the_base_joints():
-    """``build_model("smmc", system)`` (``qnet="fourier"``): after calibration the
-    sinusoidal first layers of M, V, B still have their angle weights at integers in
-    {-1, 0, 1} per radian (the biases started on [-pi, pi)), and M does not depend on the
+@pytest.mark.parametrize("qnet", ["gram", "fourier"])
+def test_default_smmc_starts_at_integer_frequencies_per_radian_and_ignores_the_base_joints(qnet):
+    """``build_model("smmc", system)`` (``qnet="gram"``, and ``"fourier"``): after
+    calibration the sinusoidal first layers of M, V, B still have their angle weights at
+    integers in {-1, 0, 1} per radian (the biases started on [-pi, pi)), and M does not depend on the
     joints attached to the world (the double cart-pole's cart). ``qnet="sin"`` starts at
     PyTorch's initialisation per radian instead."""
     sys_ = hs.systems.load("double_cartpole")
     ds = sample_transitions(sys_, 256, 0)
     torch.manual_seed(0)
-    model = hs.build_model("smmc", sys_)
+    model = hs.build_model(
+        "smmc", sys_, **({} if qnet == hs.builders.DEFAULT_QNET else {"qnet": qnet})
+    )
+    want = (
+        hs.components.GramMassMatrixNet if qnet == "gram" else hs.components.CholeskyMassMatrixNet
+    )
+    assert type(model.mass) is want
     nets = [model.mass.net, model.potential.net, model.input.net]
     before = [n.layers[0].weight.detach().clone() for n in nets]
     for net in nets:

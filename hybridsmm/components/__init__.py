@@ -27,6 +27,7 @@ from .input_matrix import (
 from .mass_matrix import (
     CholeskyMassMatrixNet,
     ConstantMassMatrix,
+    GramMassMatrixNet,
     MassMatrix,
     MassMatrixSum,
     PinocchioMassMatrix,
@@ -48,6 +49,7 @@ __all__ = [
     "summed",
     "MassMatrix",
     "CholeskyMassMatrixNet",
+    "GramMassMatrixNet",
     "PinocchioMassMatrix",
     "ConstantMassMatrix",
     "MassMatrixSum",

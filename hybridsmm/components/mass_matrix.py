@@ -21,7 +21,12 @@ from collections.abc import Sequence
 import torch
 from torch import nn
 
-from ..exceptions import NotPositiveDefiniteError, ShapeError
+from ..exceptions import (
+    CheckpointError,
+    InvalidValueError,
+    NotPositiveDefiniteError,
+    ShapeError,
+)
 from ..pinocchio import PinocchioRobot
 from ._mlp import MLP, periodic_inputs
 from ._sum import TermSum, summed
@@ -29,6 +34,7 @@ from ._sum import TermSum, summed
 __all__ = [
     "MassMatrix",
     "CholeskyMassMatrixNet",
+    "GramMassMatrixNet",
     "PinocchioMassMatrix",
     "ConstantMassMatrix",
     "MassMatrixSum",
@@ -119,6 +125,21 @@ class MassMatrix(nn.Module, ABC):
         r""":math:`M(q)^{-1} r` by a Cholesky solve (never an explicit inverse); ``rhs (..., nq)``."""
         L = self.cholesky(q)
         return torch.cholesky_solve(rhs.unsqueeze(-1), L).squeeze(-1)
+
+
+def _check_extra_state(term, state, keys: tuple[str, ...], exact: bool = False) -> None:
+    """Refuse the saved constants of another kind of term (loading weights into the wrong
+    model must fail as a mismatch, not as a missing key)."""
+    if (
+        not isinstance(state, dict)
+        or not set(keys) <= set(state)
+        or (exact and set(state) != set(keys))
+    ):
+        got = sorted(state) if isinstance(state, dict) else type(state).__name__
+        raise CheckpointError(
+            f"saved constants {got} are not those of a {type(term).__name__} {list(keys)}: "
+            "the weights belong to another kind of mass matrix"
+        )
 
 
 def _checked_cholesky(M: torch.Tensor) -> torch.Tensor:
@@ -274,7 +295,12 @@ class CholeskyMassMatrixNet(MassMatrix):
         return {"diag_shift": float(self._diag_shift), "eps": float(self.eps), "psd": self.psd}
 
     def set_extra_state(self, state: dict) -> None:
-        """Restore the constants saved by :meth:`get_extra_state`."""
+        """Restore the constants saved by :meth:`get_extra_state`.
+
+        Raises:
+            CheckpointError: the state of another kind of mass matrix.
+        """
+        _check_extra_state(self, state, ("diag_shift", "eps", "psd"))
         self._diag_shift = float(state["diag_shift"])
         self.eps = float(state["eps"])
         self.psd = bool(state["psd"])
@@ -349,6 +375,191 @@ class CholeskyMassMatrixNet(MassMatrix):
         if self.psd:
             return super().cholesky_and_coriolis(q, v)
         return self._factor_and_coriolis(q, v)
+
+
+class GramMassMatrixNet(MassMatrix):
+    r"""Neural mass matrix :math:`M(q) = R\,\big(A(q)^\top A(q) + \epsilon I\big)\,R`, with
+    :math:`A(q)` an ``(rank, nq)`` matrix of harmonics of the joint angles.
+
+    The factor is one layer of sinusoids and a linear read-out,
+
+    .. math::
+
+        A(q) = A_0 + \sum_{j=1}^{h} W_j \sin(k_j^\top q + b_j), \qquad
+        R = \mathrm{diag}(r),
+
+    with the frequencies :math:`k_j` on the angles starting at random integers in
+    :math:`\{-1, 0, 1\}` per radian (``harmonics=1``), :math:`A_0 = [I; 0]` and
+    :math:`r` set from the data by :func:`hybridsmm.scaling.calibrate` (1 until then).
+    :math:`M` is positive definite by construction (:math:`\epsilon > 0`).
+
+    Why this form: the mass matrix of any rigid-body tree is exactly a Gram matrix of this
+    kind. With :math:`J_b(q)` the body Jacobian of body :math:`b` (expressed in its own
+    frame) and :math:`G_b = U_b^\top U_b` its spatial inertia,
+    :math:`M(q) = \sum_b J_b^\top G_b J_b = A^\top A` with :math:`A` the stacked
+    :math:`U_b J_b` (six rows per body). The entries of :math:`J_b` are products of
+    :math:`\cos\theta_i, \sin\theta_i` of the revolute joints between the joint and the
+    body, each to the first power, which are sums of :math:`\sin(n^\top\theta + c)` with
+    :math:`n \in \{-1, 0, 1\}^{n_\theta}`; so with ``rank = 6 nq`` (one body per joint) and
+    enough units, :math:`A` holds the true factor exactly, where the triangular Cholesky
+    factor of a deep network (:class:`CholeskyMassMatrixNet`) holds square roots and
+    quotients of such sums. The frequencies stay trainable (the network is not made
+    periodic; non-angular coordinates enter with real frequencies); a prismatic joint's
+    coordinate enters :math:`J_b` linearly, which the sinusoids approximate.
+
+    The Coriolis force comes in the same pass from the forward-propagated input Jacobian
+    of the factor, :math:`\dot A = \sum_k \partial_k A\, \dot q_k` (with
+    :math:`\tilde A = A R`):
+
+    .. math::
+
+        \dot M \dot q = \dot{\tilde A}^\top (\tilde A \dot q)
+        + \tilde A^\top (\dot{\tilde A} \dot q), \qquad
+        \tfrac12 \partial_k (\dot q^\top M \dot q)
+        = (\tilde A \dot q)^\top (\partial_k \tilde A)\, \dot q.
+
+    Args:
+        nq: number of coordinates.
+        width: number of sinusoidal units :math:`h`.
+        rank: rows of :math:`A` (default ``6 nq``: six per rigid body, exact for a tree of
+            ``nq`` one-degree-of-freedom joints; ``3 nq`` is enough for a planar one). At
+            least ``nq``.
+        eps: the bound :math:`\epsilon` of :math:`R^{-1} M R^{-1} \succeq \epsilon I`.
+        periodic: optional ``(nq,)`` mask of angular coordinates fed as
+            ``(cos q_i, sin q_i)`` (see :class:`~hybridsmm.components.MLP`); ``None``: raw.
+        radians: optional ``(nq,)`` mask of raw angles whose frequencies are kept per
+            radian by the normalisation (see :class:`~hybridsmm.components.MLP`).
+        harmonics: integer frequencies of the sinusoids on the ``radians`` inputs at
+            initialisation (default 1; see :class:`~hybridsmm.components.MLP`).
+        invariant: optional ``(nq,)`` mask of coordinates :math:`M` does not depend on (the
+            joints attached to the world, see :class:`CholeskyMassMatrixNet`).
+
+    Raises:
+        ShapeError: ``rank < nq``, a mask of the wrong size.
+        InvalidValueError: ``eps`` not positive and finite, or bad ``harmonics``.
+    """
+
+    #: no positive-semidefinite residual form (the calibration's flag for residual terms)
+    psd = False
+
+    def __init__(
+        self,
+        nq: int,
+        width: int = 32,
+        rank: int | None = None,
+        eps: float = 1e-6,
+        periodic: Sequence[bool] | None = None,
+        radians: Sequence[bool] | None = None,
+        harmonics: int | None = 1,
+        invariant: Sequence[bool] | None = None,
+    ):
+        super().__init__()
+        rank = 6 * nq if rank is None else int(rank)
+        if rank < nq:
+            raise ShapeError(f"rank={rank} < nq={nq}: A(q)ᵀA(q) would be singular")
+        if not (math.isfinite(eps) and eps > 0):
+            raise InvalidValueError(f"eps must be positive and finite, got {eps!r}")
+        n_inv = None if invariant is None else len(tuple(invariant))
+        if n_inv not in (None, nq):
+            raise ShapeError(
+                f"invariant mask has {n_inv} entries for nq={nq} coordinates; "
+                "pass one bool per coordinate, e.g. system.base_joint_mask"
+            )
+        self.nq, self.rank, self.eps = nq, rank, float(eps)
+        self.net = MLP(
+            nq,
+            rank * nq,
+            (width,),
+            "sin",
+            periodic=periodic_inputs(periodic, nq),
+            radians=radians,
+            harmonics=harmonics if radians is not None and any(radians) else None,
+            ignore=invariant,
+        )
+        with torch.no_grad():  # A ≈ [I; 0] + the sinusoids' read-out at PyTorch's init
+            a0 = torch.zeros(rank, nq)
+            a0[:nq] = torch.eye(nq)
+            self.net.layers[-1].bias.copy_(a0.reshape(-1))
+        self.register_buffer("row_scale", torch.ones(nq))
+
+    def set_row_scale(self, scale: torch.Tensor) -> None:
+        r"""Scale :math:`M = \mathrm{diag}(r)\,\hat M\,\mathrm{diag}(r)` (``r (nq,) > 0``), as
+        :meth:`CholeskyMassMatrixNet.set_row_scale` does; used by
+        :func:`hybridsmm.scaling.calibrate`.
+
+        Raises:
+            ShapeError: not ``nq`` positive finite entries.
+        """
+        scale = torch.as_tensor(scale, dtype=self.row_scale.dtype).detach().reshape(-1)
+        if scale.numel() != self.nq or not bool((torch.isfinite(scale) & (scale > 0)).all()):
+            raise ShapeError(
+                f"row scale must have nq={self.nq} positive finite entries, got {scale.tolist()}"
+            )
+        self.row_scale.copy_(scale)
+
+    def get_extra_state(self) -> dict:
+        r"""The bound :math:`\epsilon`, saved in the ``state_dict``."""
+        return {"eps": self.eps}
+
+    def set_extra_state(self, state: dict) -> None:
+        """Restore the constants saved by :meth:`get_extra_state`.
+
+        Raises:
+            CheckpointError: the state of another kind of mass matrix.
+        """
+        _check_extra_state(self, state, ("eps",), exact=True)
+        self.eps = float(state["eps"])
+
+    @property
+    def harmonics(self) -> int | None:
+        """The bound of the integer frequencies the sinusoids started from, or ``None`` when
+        they did not start at integers."""
+        return self.net.harmonics
+
+    def _entry_scale(self, dtype) -> torch.Tensor:
+        """``r_i`` for each entry ``(a, i)`` of the row-major factor: column scaling."""
+        return self.row_scale.to(dtype).repeat(self.rank)
+
+    def _shape(self, e: torch.Tensor) -> torch.Tensor:
+        return e.reshape(*e.shape[:-1], self.rank, self.nq)
+
+    def _bound(self, dtype) -> torch.Tensor:
+        return torch.diag_embed(self.eps * self.row_scale.to(dtype) ** 2)
+
+    def factor(self, q: torch.Tensor) -> torch.Tensor:
+        r""":math:`\tilde A(q) = A(q) R`, ``(..., rank, nq)``; :math:`M = \tilde A^\top \tilde A
+        + \epsilon R^2`."""
+        y = self.net(q)
+        return self._shape(y * self._entry_scale(y.dtype))
+
+    def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
+        A = self.factor(q)
+        return A.transpose(-1, -2) @ A + self._bound(A.dtype)
+
+    def cholesky(self, q: torch.Tensor) -> torch.Tensor:
+        # positive definite by construction: no data-dependent check (vmap, compile)
+        return torch.linalg.cholesky(self.mass_matrix(q))
+
+    def _mass_and_coriolis(self, q: torch.Tensor, v: torch.Tensor):
+        y, Jt = self.net.forward_jacobian_t(q)  # (..., r n), (..., n, r n)
+        s = self._entry_scale(y.dtype)
+        A = self._shape(y * s)
+        Et = Jt * s  # Et[k, (a, i)] = ∂Ã_ai/∂q_k
+        Adot = self._shape((v.unsqueeze(-2) @ Et).squeeze(-2))
+        w = (A @ v.unsqueeze(-1)).squeeze(-1)  # Ã q̇, (..., r)
+        Mdot_v = (Adot.transpose(-1, -2) @ w.unsqueeze(-1)).squeeze(-1) + (
+            A.transpose(-1, -2) @ (Adot @ v.unsqueeze(-1))
+        ).squeeze(-1)
+        half = (Et @ (w.unsqueeze(-1) * v.unsqueeze(-2)).flatten(-2).unsqueeze(-1)).squeeze(-1)
+        M = A.transpose(-1, -2) @ A + self._bound(A.dtype)
+        return M, Mdot_v - half
+
+    def coriolis_force(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
+        return self._mass_and_coriolis(q, v)[1]
+
+    def cholesky_and_coriolis(self, q, v):
+        M, cv = self._mass_and_coriolis(q, v)
+        return torch.linalg.cholesky(M), cv
 
 
 class PinocchioMassMatrix(MassMatrix):

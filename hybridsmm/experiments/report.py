@@ -239,8 +239,9 @@ def _bbnn_of(label: str) -> str:
 #: configuration networks dotted, same colour)
 _MODEL_COLORS = {"bbnn": "C0", "smmc": "C1", "smm": "C2", "prior": "C3", "true": "C7"}
 #: line styles of SMM-C cells with non-default configuration networks in Fig. 2 (drawn
-#: faded, without their band): the paper's dotted, the earlier ``"sin"`` dash-dotted
-_OTHER_QNET_LINES = {"paper": ":", "sin": "-."}
+#: faded, without their band): the paper's dotted, the earlier ``"sin"`` dash-dotted and
+#: ``"fourier"`` dashed (circles, where the periodic cells have squares)
+_OTHER_QNET_LINES = {"paper": ":", "sin": "-.", "fourier": "--"}
 
 
 def plot_fig2(
