@@ -142,6 +142,31 @@ def _check_extra_state(term, state, keys: tuple[str, ...], exact: bool = False) 
         )
 
 
+def _check_invariant(invariant: Sequence[bool] | None, nq: int) -> None:
+    """A mass network's ``invariant`` mask must have one entry per coordinate."""
+    n_inv = None if invariant is None else len(tuple(invariant))
+    if n_inv not in (None, nq):
+        raise ShapeError(
+            f"invariant mask has {n_inv} entries for nq={nq} coordinates; "
+            "pass one bool per coordinate, e.g. system.base_joint_mask"
+        )
+
+
+def _checked_row_scale(scale, current: torch.Tensor) -> torch.Tensor:
+    """``scale`` as a flat tensor like the ``row_scale`` buffer ``current``.
+
+    Raises:
+        ShapeError: not ``current.numel()`` positive finite entries.
+    """
+    scale = torch.as_tensor(scale, dtype=current.dtype).detach().reshape(-1)
+    if scale.numel() != current.numel() or not bool((torch.isfinite(scale) & (scale > 0)).all()):
+        raise ShapeError(
+            f"row scale must have nq={current.numel()} positive finite entries, "
+            f"got {scale.tolist()}"
+        )
+    return scale
+
+
 def _checked_cholesky(M: torch.Tensor) -> torch.Tensor:
     L, info = torch.linalg.cholesky_ex(M)
     if bool((info > 0).any()):
@@ -225,12 +250,7 @@ class CholeskyMassMatrixNet(MassMatrix):
             )
         self.nq = nq
         ntri = nq * (nq + 1) // 2
-        n_inv = None if invariant is None else len(tuple(invariant))
-        if n_inv not in (None, nq):
-            raise ShapeError(
-                f"invariant mask has {n_inv} entries for nq={nq} coordinates; "
-                "pass one bool per coordinate, e.g. system.base_joint_mask"
-            )
+        _check_invariant(invariant, nq)
         self.net = MLP(
             nq,
             ntri,
@@ -272,12 +292,7 @@ class CholeskyMassMatrixNet(MassMatrix):
         Raises:
             ShapeError: not ``nq`` positive finite entries.
         """
-        scale = torch.as_tensor(scale, dtype=self.row_scale.dtype).detach().reshape(-1)
-        if scale.numel() != self.nq or not bool((torch.isfinite(scale) & (scale > 0)).all()):
-            raise ShapeError(
-                f"row scale must have nq={self.nq} positive finite entries, got {scale.tolist()}"
-            )
-        self.row_scale.copy_(scale)
+        self.row_scale.copy_(_checked_row_scale(scale, self.row_scale))
         self._scaled = bool((self.row_scale != 1).any())
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
@@ -459,12 +474,7 @@ class GramMassMatrixNet(MassMatrix):
             raise ShapeError(f"rank={rank} < nq={nq}: A(q)ᵀA(q) would be singular")
         if not (math.isfinite(eps) and eps > 0):
             raise InvalidValueError(f"eps must be positive and finite, got {eps!r}")
-        n_inv = None if invariant is None else len(tuple(invariant))
-        if n_inv not in (None, nq):
-            raise ShapeError(
-                f"invariant mask has {n_inv} entries for nq={nq} coordinates; "
-                "pass one bool per coordinate, e.g. system.base_joint_mask"
-            )
+        _check_invariant(invariant, nq)
         self.nq, self.rank, self.eps = nq, rank, float(eps)
         self.net = MLP(
             nq,
@@ -490,12 +500,7 @@ class GramMassMatrixNet(MassMatrix):
         Raises:
             ShapeError: not ``nq`` positive finite entries.
         """
-        scale = torch.as_tensor(scale, dtype=self.row_scale.dtype).detach().reshape(-1)
-        if scale.numel() != self.nq or not bool((torch.isfinite(scale) & (scale > 0)).all()):
-            raise ShapeError(
-                f"row scale must have nq={self.nq} positive finite entries, got {scale.tolist()}"
-            )
-        self.row_scale.copy_(scale)
+        self.row_scale.copy_(_checked_row_scale(scale, self.row_scale))
 
     def get_extra_state(self) -> dict:
         r"""The bound :math:`\epsilon`, saved in the ``state_dict``."""
@@ -532,9 +537,12 @@ class GramMassMatrixNet(MassMatrix):
         y = self.net(q)
         return self._shape(y * self._entry_scale(y.dtype))
 
-    def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
-        A = self.factor(q)
+    def _gram(self, A: torch.Tensor) -> torch.Tensor:
+        """:math:`M = \\tilde A^\\top \\tilde A + \\epsilon R^2` from the scaled factor."""
         return A.transpose(-1, -2) @ A + self._bound(A.dtype)
+
+    def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
+        return self._gram(self.factor(q))
 
     def cholesky(self, q: torch.Tensor) -> torch.Tensor:
         # positive definite by construction: no data-dependent check (vmap, compile)
@@ -551,8 +559,7 @@ class GramMassMatrixNet(MassMatrix):
             A.transpose(-1, -2) @ (Adot @ v.unsqueeze(-1))
         ).squeeze(-1)
         half = (Et @ (w.unsqueeze(-1) * v.unsqueeze(-2)).flatten(-2).unsqueeze(-1)).squeeze(-1)
-        M = A.transpose(-1, -2) @ A + self._bound(A.dtype)
-        return M, Mdot_v - half
+        return self._gram(A), Mdot_v - half
 
     def coriolis_force(self, q: torch.Tensor, v: torch.Tensor) -> torch.Tensor:
         return self._mass_and_coriolis(q, v)[1]
