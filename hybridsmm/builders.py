@@ -12,19 +12,21 @@ Term options:
 ===============  =====================================================================
 term             options
 ===============  =====================================================================
-``mass``         ``known`` (Pinocchio CRBA), ``learned`` (Cholesky net),
+``mass``         ``known`` (Pinocchio CRBA), ``learned`` (the SMM-C's mass network of
+                 ``qnet``, by default a Gram matrix),
                  ``known+residual`` (Pinocchio + learned PSD correction)
 ``potential``    ``known`` (Pinocchio gravity), ``learned`` (MLP), ``zero``,
                  ``known+residual``
 ``input``        ``known`` (the actuated joints through their gears,
                  :math:`B = S\\,\\mathrm{diag}(G)`, :math:`G` from ``<mechanicalReduction>``),
                  ``gear`` (the same with learnable gears, started from the data),
-                 ``learned`` (MLP), ``known+residual``, or an
-                 :class:`~hybridsmm.components.InputMatrix` instance
+                 ``learned`` (MLP), ``known+residual``
 ``dissipation``  ``zero``, ``known`` (URDF ``<dynamics>`` friction, fixed),
                  ``friction`` (viscous + Coulomb, learnable, initialised from the URDF),
                  ``friction_from_data`` (the same, started from the data),
                  ``learned`` (MLP), ``known+residual``, ``friction+residual``
+any term         a module of its kind (``MassMatrix``, ``Potential``, ``InputMatrix``,
+                 ``Dissipation``), used as given
 ``armature``     ``None`` (no armature term), numbers (known: Pinocchio's
                  ``model.armature``, fused ABA), ``learnable`` (positive, started from
                  the data), or a :class:`~hybridsmm.components.physical.JointArmature` (e.g.
@@ -45,6 +47,7 @@ from .components import (
     DEFAULT_DISSIPATION_FORM,
     ArmatureMassMatrix,
     CholeskyMassMatrixNet,
+    Dissipation,
     DissipationNet,
     DissipationSum,
     ForceNet,
@@ -58,6 +61,7 @@ from .components import (
     MassMatrixSum,
     PinocchioMassMatrix,
     PinocchioPotential,
+    Potential,
     PotentialNet,
     PotentialSum,
     ZeroDissipation,
@@ -82,17 +86,25 @@ __all__ = [
     "check_qnet",
     "QNETS",
     "DEFAULT_QNET",
+    "GRAM_SMALL_READOUT",
     "LEARNED_FORCE_KINDS",
     "MODEL_KINDS",
 ]
 
 
 #: The choices of a fully learned SMM-C's configuration networks (M, V, B of q):
-#: ``"gram"`` (default), ``"fourier"``, ``"sin"`` or ``"paper"`` (the paper's tanh MLPs of
-#: all of q); see :func:`smmc`
-QNETS = ("gram", "fourier", "sin", "paper")
+#: ``"gram_small"`` (default: a Gram mass matrix whose read-out starts at
+#: :data:`GRAM_SMALL_READOUT`), ``"gram"`` (the same started at PyTorch's initialisation),
+#: ``"tree"`` (the Gram mass matrix shaped by the kinematic tree), ``"fourier"``, ``"sin"``
+#: or ``"paper"`` (the paper's tanh MLPs of all of q); see :func:`smmc`
+QNETS = ("gram_small", "gram", "tree", "fourier", "sin", "paper")
 #: the default of :data:`QNETS`
-DEFAULT_QNET = "gram"
+DEFAULT_QNET = "gram_small"
+#: The initial read-out scale of ``qnet="gram_small"``, the factor on PyTorch's
+#: initialisation of the Gram mass network's read-out weights
+#: (``GramMassMatrixNet(readout_scale=...)``), so that :math:`M` starts within a few per
+#: cent of the calibrated diagonal
+GRAM_SMALL_READOUT = 0.1
 #: ``qnet="fourier"``: the sinusoidal layer's angle frequencies start in {-1, 0, 1} per
 #: radian, the frequency vectors of the terms of a revolute chain's M(q) and V(q)
 FOURIER_HARMONICS = 1
@@ -108,10 +120,12 @@ def smmc(
     dissipation_form: str = DEFAULT_DISSIPATION_FORM,
     base_mask: Sequence[bool] | None = None,
     qnet: str = DEFAULT_QNET,
+    parents: Sequence[int] | None = None,
 ) -> StructuredMechanicalModel:
     """Fully black-box SMM-C: learned ``M``, MLP ``V``, MLP ``B``, MLP ``F̃`` (float64).
 
-    Configuration networks (``qnet``). With ``"gram"`` (default) the mass matrix is a Gram
+    Configuration networks (``qnet``). With ``"gram_small"`` (default) and ``"gram"`` the
+    mass matrix is a Gram
     matrix :math:`M(q) = R\\,(A(q)^\\top A(q) + \\epsilon I)\\,R` of a factor that is one
     layer of ``hidden[0]`` harmonics of the joint angles and a linear read-out, ``6 nq``
     rows (:class:`~hybridsmm.components.GramMassMatrixNet`): the form every rigid-body
@@ -124,6 +138,23 @@ def smmc(
     q` times :math:`\\dot q^2`, magnifies the misfit. Fitted by regression to the double
     cart-pole's true :math:`M` at 230 positions (2000 steps), the ``"fourier"`` network's
     Coriolis force was off by 27 % (RMS) on fresh states, the Gram factor's by 0.5 %.
+
+    ``"gram_small"``, the default, is ``"gram"`` with the read-out's weights started at
+    :data:`GRAM_SMALL_READOUT` times PyTorch's initialisation: with PyTorch's, the sinusoids
+    add about :math:`n_q` times the identity to :math:`A^\top A` at the start, so that
+    :math:`M` starts dominated by random structure; with a tenth, a few per cent. In the
+    screens it lowered the SMM-C's test error in all 12 cells tried, 1.1–4.7× (N = 256 on
+    the four paper systems, three seeds on the acrobot and double cart-pole, and N = 1024;
+    ``docs/results/fig2_archive/tree_and_readout_trial``).
+
+    ``"tree"`` is ``"gram"`` with the factor shaped by the kinematic tree (``parents``,
+    which :func:`build_model` passes): one block of rows and ``hidden[0]`` sinusoids per
+    body, seeing only the joints that move it
+    (:class:`~hybridsmm.components.GramMassMatrixNet`, ``parents``). It knows the joint
+    tree, nothing of the inertias, and matters on long chains: fitted by regression to the
+    Panda arm's true :math:`M` at 1024 positions near a working pose (4000 steps), the
+    dense factor's Coriolis force was off by 50 % (RMS) on fresh positions, the tree's by
+    8 %.
 
     With ``"fourier"`` and ``"sin"``, the
     networks of :math:`q` alone (:math:`M`, :math:`V`, :math:`B`) start with a sinusoidal
@@ -179,36 +210,21 @@ def smmc(
             :class:`~hybridsmm.components.DissipationNet`.
         base_mask: ``(nq,)`` True for coordinates the mass matrix does not depend on (used
             with every ``qnet`` but ``"paper"``; ``None``: none known).
-        qnet: ``"gram"``, ``"fourier"``, ``"sin"`` or ``"paper"``, see above.
+        qnet: ``"gram_small"``, ``"gram"``, ``"tree"``, ``"fourier"``, ``"sin"`` or
+            ``"paper"``, see above.
+        parents: ``(nq,)`` the kinematic tree for ``qnet="tree"`` (the coordinate of each
+            joint's parent joint, ``-1`` for the world; ``system.joint_parents``).
 
     Raises:
         UnknownNameError: an unknown ``qnet``.
-        ShapeError: a ``base_mask`` or ``angle_mask`` of the wrong size.
+        ShapeError: a ``base_mask``, ``angle_mask`` or ``parents`` of the wrong size.
+        InvalidValueError: ``qnet="tree"`` without ``parents``, or ``parents`` that are not
+            a tree.
     """
     check_qnet(qnet)
     per = _periodic(periodic, angle_mask, nq)
-    q_kw: dict = {"periodic": per}
-    invariant = None if qnet == "paper" else base_mask  # checked by the mass network
-    if qnet != "paper" and per is None:  # raw angles: a sinusoidal first layer, weights per rad
-        rad = [False] * nq if angle_mask is None else [bool(a) for a in angle_mask]
-        if len(rad) != nq:
-            raise ShapeError(f"angle_mask has {len(rad)} entries for nq={nq}")
-        q_kw.update(first_activation="sin", radians=rad)
-    if qnet in ("gram", "fourier"):  # recorded also where periodic inputs leave no effect
-        q_kw["harmonics"] = FOURIER_HARMONICS
-    if qnet == "gram":
-        mass: MassMatrix = GramMassMatrixNet(
-            nq,
-            hidden[0],
-            periodic=per,
-            radians=q_kw.get("radians"),
-            harmonics=FOURIER_HARMONICS,
-            invariant=invariant,
-        )
-    else:
-        mass = CholeskyMassMatrixNet(
-            nq, hidden, activation, diag_init=10.0, invariant=invariant, **q_kw
-        )
+    q_kw = _q_net_options(qnet, nq, per, angle_mask)
+    mass = _learned_mass(qnet, nq, hidden, activation, q_kw, base_mask, parents)
     return StructuredMechanicalModel(
         mass,
         PotentialNet(nq, hidden, activation, **q_kw),
@@ -218,6 +234,46 @@ def smmc(
         ),
         angle_mask=angle_mask,
     ).double()
+
+
+def _q_net_options(qnet: str, nq: int, per, angle_mask) -> dict:
+    """Keyword arguments of a network of ``q`` alone (``V``, ``B``, a Cholesky ``M``) for
+    ``qnet`` (one rule for :func:`smmc` and :func:`from_urdf`)."""
+    q_kw: dict = {"periodic": per}
+    if qnet != "paper" and per is None:  # raw angles: a sinusoidal first layer, weights per rad
+        rad = [False] * nq if angle_mask is None else [bool(a) for a in angle_mask]
+        if len(rad) != nq:
+            raise ShapeError(f"angle_mask has {len(rad)} entries for nq={nq}")
+        q_kw.update(first_activation="sin", radians=rad)
+    if qnet in ("gram", "gram_small", "tree", "fourier"):  # recorded even where periodic
+        q_kw["harmonics"] = FOURIER_HARMONICS
+    return q_kw
+
+
+def _learned_mass(qnet, nq, hidden, activation, q_kw, base_mask, parents) -> MassMatrix:
+    """The learned mass matrix of ``qnet`` (``base_mask``: coordinates it leaves out, with
+    every ``qnet`` but ``"paper"``; ``parents``: the joint tree of ``"tree"``); checks
+    ``base_mask``'s size."""
+    invariant = None if qnet == "paper" else base_mask
+    if qnet == "tree" and parents is None:
+        raise InvalidValueError(
+            "qnet='tree' shapes the mass matrix by the kinematic tree: pass parents "
+            "(system.joint_parents; build_model and from_urdf do), or use qnet='gram'"
+        )
+    if qnet in ("gram", "gram_small", "tree"):
+        return GramMassMatrixNet(
+            nq,
+            hidden[0],
+            periodic=q_kw["periodic"],
+            radians=q_kw.get("radians"),
+            harmonics=FOURIER_HARMONICS,
+            invariant=invariant,
+            parents=parents if qnet == "tree" else None,
+            readout_scale=GRAM_SMALL_READOUT if qnet == "gram_small" else 1.0,
+        )
+    return CholeskyMassMatrixNet(
+        nq, hidden, activation, diag_init=10.0, invariant=invariant, **q_kw
+    )
 
 
 def smm(
@@ -274,12 +330,18 @@ def check_qnet(qnet: str) -> str:
 
 def qnet_of(model) -> str | None:
     """Which configuration networks a model's learned mass matrix has: ``"gram"`` (a
-    :class:`~hybridsmm.components.GramMassMatrixNet`) or, for a Cholesky network,
+    :class:`~hybridsmm.components.GramMassMatrixNet`), ``"gram_small"`` (one whose read-out
+    started at :data:`GRAM_SMALL_READOUT`, as recorded in its state), ``"tree"`` (one with
+    the joint tree) or, for a Cholesky network,
     ``"fourier"`` (integer first-layer frequencies), ``"sin"`` (a sinusoidal first layer or
     base joints left out) or ``"paper"`` (neither); ``None`` when it has no learned mass
     matrix (a BBNN, a URDF model)."""
-    if any(isinstance(m, GramMassMatrixNet) for m in model.modules()):
-        return "gram"
+    grams = [m for m in model.modules() if isinstance(m, GramMassMatrixNet)]
+    if grams:
+        if any(m.parents is not None for m in grams):
+            return "tree"
+        small = any(m.readout_scale == GRAM_SMALL_READOUT for m in grams)
+        return "gram_small" if small else "gram"
     nets = [m.net for m in model.modules() if isinstance(m, CholeskyMassMatrixNet)]
     if not nets:
         return None
@@ -319,21 +381,26 @@ def _periodic(periodic: bool, angle_mask, nq: int) -> list[bool] | None:
     return mask
 
 
-def _options(term: str, table: dict[str, Callable], choice: str):
-    try:
-        return table[choice]
-    except KeyError:
+def _term(term: str, table: dict[str, Callable], choice, kind: type):
+    """The module of option ``choice`` of ``table``, or ``choice`` itself if it is a module
+    of ``kind``."""
+    if isinstance(choice, kind):
+        return choice
+    factory = table.get(choice) if isinstance(choice, str) else None
+    if factory is None:
         raise UnknownNameError(
-            f"unknown option {choice!r} for the {term} term; valid: {sorted(table)}"
-        ) from None
+            f"unknown option {choice!r} for the {term} term; valid: {sorted(table)} or a "
+            f"{kind.__name__}"
+        )
+    return factory()
 
 
 def from_urdf(
     system: System | str,
-    mass: str = "known",
-    potential: str = "known",
+    mass: str | MassMatrix = "known",
+    potential: str | Potential = "known",
     input: str | InputMatrix = "known",
-    dissipation: str = "zero",
+    dissipation: str | Dissipation = "zero",
     hidden: Sequence[int] | None = None,
     activation: str = "tanh",
     variant: str = "paper",
@@ -342,17 +409,30 @@ def from_urdf(
     periodic: bool = False,
     armature: str | float | Sequence[float] | JointArmature | None = None,
     dissipation_form: str = DEFAULT_DISSIPATION_FORM,
+    qnet: str = DEFAULT_QNET,
 ) -> StructuredMechanicalModel:
     """Compose an SMM-C from a URDF, choosing per term what is known and what is learned.
 
+    Each term is an option of the module docstring's table or a module of that term's
+    kind (:class:`~hybridsmm.components.MassMatrix`,
+    :class:`~hybridsmm.components.Potential`, :class:`~hybridsmm.components.InputMatrix`,
+    :class:`~hybridsmm.components.Dissipation`), used as given. The learned networks of
+    :math:`q` alone (``mass="learned"``, the learned :math:`V` and :math:`B` and their
+    residuals) are those of :func:`smmc` with the same ``qnet``: by default a Gram mass
+    matrix and sinusoidal first layers, with the mass networks leaving out the robot's base
+    joints (:attr:`~hybridsmm.systems.System.base_joint_mask`): a fully learned
+    ``from_urdf`` model has the mass, potential and input networks of
+    ``build_model("smmc", system)``.
+
     Args:
         system: a :class:`~hybridsmm.systems.System`, a bundled name, or a URDF path.
-        mass: option of the mass-matrix term (module docstring table).
-        potential: option of the potential term (module docstring table).
-        input: option of the input-matrix term (module docstring table).
-        dissipation: option of the dissipation term (module docstring table).
+        mass: option of the mass-matrix term (module docstring table), or a module.
+        potential: option of the potential term (module docstring table), or a module.
+        input: option of the input-matrix term (module docstring table), or a module.
+        dissipation: option of the dissipation term (module docstring table), or a module.
         hidden: widths of the learned terms (default: the paper's for this system).
-        activation: activation of the learned terms.
+        activation: activation of the learned terms (after a sinusoidal first layer where
+            ``qnet`` has one; the Gram mass matrix has none).
         variant: variant when ``system`` is a bundled name.
         actuated: actuated joints when ``system`` is a name or path.
         physical: parameterization of the ``physical`` terms, ``"log_cholesky"`` (10
@@ -368,16 +448,29 @@ def from_urdf(
             ``learned`` and ``*+residual``): ``"passive"``, ``"rest"`` or ``"free"``; see
             :class:`~hybridsmm.components.DissipationNet`. A residual on a known friction
             takes ``"rest"`` for ``"passive"``: a correction may have either sign.
+        qnet: the learned networks of :math:`q`: ``"gram_small"`` (default), ``"gram"``,
+            ``"tree"``,
+            ``"fourier"``, ``"sin"`` or ``"paper"`` (the paper's tanh networks), as in
+            :func:`smmc` (``"tree"`` with the URDF's joint tree). A
+            learned residual on the URDF's mass matrix is a positive-semidefinite Cholesky
+            network in every case (it starts at zero, which a Gram factor cannot).
 
     Returns:
         a float64 :class:`~hybridsmm.models.StructuredMechanicalModel`; known terms hold no
         learnable parameters, so a trainer fits only the learned ones.
+
+    Raises:
+        UnknownNameError: an unknown option or ``qnet``, listing the valid ones.
+        InvalidValueError: ``armature`` with a mass term other than ``"known"``.
     """
+    check_qnet(qnet)
     if not isinstance(system, System):
         system = load_system(system, variant=variant, actuated=actuated)
     robot, nq, nu = system.robot, system.nq, system.nu
     h = tuple(hidden) if hidden is not None else paper_widths(system.name)[0]
     per = _periodic(periodic, system.angle_mask, nq)
+    q_kw = _q_net_options(qnet, nq, per, system.angle_mask)
+    base = None if qnet == "paper" else system.base_joint_mask
     check_dissipation_form(dissipation_form)
     form = dissipation_form
     # a correction to a known friction may have either sign: not passive itself (the sum
@@ -385,9 +478,10 @@ def from_urdf(
     residual = "rest" if form == "passive" else form
     shared: list[InertialParameters] = []
     arm = _armature(armature, nq)
-    if arm is not None and mass != "known":
+    if arm is not None and not (isinstance(mass, str) and mass == "known"):
+        given = repr(mass) if isinstance(mass, str) else f"a {type(mass).__name__}"
         raise InvalidValueError(
-            f"armature is added to the URDF's mass matrix: use it with mass='known', not {mass!r}"
+            f"armature is added to the URDF's mass matrix: use it with mass='known', not {given}"
         )
     if arm is not None:  # M and V on one robot whose model holds the armature: fused ABA
         arm_mass = ArmatureMassMatrix(robot, arm)
@@ -400,28 +494,28 @@ def from_urdf(
 
     masses = {
         "known": lambda: arm_mass if arm is not None else PinocchioMassMatrix(robot),
-        "learned": lambda: CholeskyMassMatrixNet(nq, h, activation, periodic=per),
+        "learned": lambda: _learned_mass(qnet, nq, h, activation, q_kw, base, system.joint_parents),
         "known+residual": lambda: MassMatrixSum(
             PinocchioMassMatrix(robot),
-            CholeskyMassMatrixNet(nq, h, activation, psd=True, periodic=per),
+            CholeskyMassMatrixNet(nq, h, activation, psd=True, invariant=base, **q_kw),
         ),
         "physical": lambda: PhysicalMassMatrix(inertial()),
     }
     potentials = {
         "known": lambda: PinocchioPotential(robot),
-        "learned": lambda: PotentialNet(nq, h, activation, periodic=per),
+        "learned": lambda: PotentialNet(nq, h, activation, **q_kw),
         "zero": lambda: ZeroPotential(nq),
         "known+residual": lambda: PotentialSum(
-            PinocchioPotential(robot), _zero_potential_net(nq, h, activation, per)
+            PinocchioPotential(robot), _zero_potential_net(nq, h, activation, q_kw)
         ),
         "physical": lambda: PhysicalPotential(inertial()),
     }
     inputs = {
         "known": system.selection_matrix,
         "gear": lambda: _from_data(system.selection_matrix(learnable_gear=True)),
-        "learned": lambda: InputMatrixNet(nq, nu, h, activation, periodic=per),
+        "learned": lambda: InputMatrixNet(nq, nu, h, activation, **q_kw),
         "known+residual": lambda: InputMatrixSum(
-            system.selection_matrix(), _zero_input_net(nq, nu, h, activation, per)
+            system.selection_matrix(), _zero_input_net(nq, nu, h, activation, q_kw)
         ),
     }
     dissipations = {
@@ -440,12 +534,10 @@ def from_urdf(
         ),
     }
     model = StructuredMechanicalModel(
-        _options("mass", masses, mass)(),
-        _options("potential", potentials, potential)(),
-        input_matrix=input
-        if isinstance(input, InputMatrix)
-        else _options("input", inputs, input)(),
-        dissipation=_options("dissipation", dissipations, dissipation)(),
+        _term("mass", masses, mass, MassMatrix),
+        _term("potential", potentials, potential, Potential),
+        input_matrix=_term("input", inputs, input, InputMatrix),
+        dissipation=_term("dissipation", dissipations, dissipation, Dissipation),
         angle_mask=system.angle_mask,
     )
     return model.double()
@@ -470,15 +562,15 @@ def _from_data(term):
     return term
 
 
-def _zero_potential_net(nq, h, activation, per):
-    net = PotentialNet(nq, h, activation, periodic=per)
+def _zero_potential_net(nq, h, activation, q_kw):
+    net = PotentialNet(nq, h, activation, **q_kw)
     for p in net.net.layers[-1].parameters():
         p.data.zero_()
     return net
 
 
-def _zero_input_net(nq, nu, h, activation, per):
-    net = InputMatrixNet(nq, nu, h, activation, periodic=per)
+def _zero_input_net(nq, nu, h, activation, q_kw):
+    net = InputMatrixNet(nq, nu, h, activation, **q_kw)
     for p in net.net.layers[-1].parameters():
         p.data.zero_()
     return net
@@ -520,9 +612,10 @@ def build_model(
             effect on ``true``.
         dissipation_form: form of a learned :math:`\\tilde F` or :math:`F` (see
             :func:`smmc`, :func:`smm`); no effect on ``bbnn``, ``true``, ``prior_friction``.
-        qnet: the SMM-C's configuration networks, ``"gram"`` (default), ``"fourier"``,
-            ``"sin"`` or ``"paper"`` (see :func:`smmc`, which is given the system's base
-            joints); no effect on other kinds.
+        qnet: the SMM-C's configuration networks, ``"gram_small"`` (default), ``"gram"``,
+            ``"tree"``,
+            ``"fourier"``, ``"sin"`` or ``"paper"`` (see :func:`smmc`, which is given the
+            system's base joints and joint tree); no effect on other kinds.
 
     Raises:
         UnknownNameError: unknown kind or ``qnet``, listing the valid ones.
@@ -539,7 +632,15 @@ def build_model(
     check_dissipation_form(dissipation_form)
     form = {"angle_mask": mask, "periodic": periodic, "dissipation_form": dissipation_form}
     if kind == "smmc":
-        return smmc(nq, nu, hidden or smm_w, **form, base_mask=system.base_joint_mask, qnet=qnet)
+        return smmc(
+            nq,
+            nu,
+            hidden or smm_w,
+            **form,
+            base_mask=system.base_joint_mask,
+            qnet=qnet,
+            parents=system.joint_parents,
+        )
     if kind == "smm":
         return smm(nq, nu, hidden or smm_w, **form)
     kw = {"hidden": hidden, "periodic": periodic, "dissipation_form": dissipation_form}

@@ -307,8 +307,12 @@ def _add_generalization(sub) -> None:
         "--qnet",
         choices=QNETS,
         default=DEFAULT_QNET,
-        help="an SMM-C's networks of q (M, V, B): gram (M = A(q)^T A(q) with A one layer of "
-        "harmonics of the joint angles; V and B as fourier), fourier (sinusoidal first layer "
+        help="an SMM-C's networks of q (M, V, B): gram_small (M = A(q)^T A(q) with A one "
+        "layer of harmonics of the joint angles, its read-out started at a tenth of "
+        "PyTorch's initialisation; V and B as fourier), gram (the same at PyTorch's "
+        "initialisation), tree (gram with the factor shaped "
+        "by the URDF's joint tree: one block of rows per body, seeing only the joints that "
+        "move it), fourier (sinusoidal first layer "
         "on raw angles, frequencies started at integers per radian; mass matrix free of the "
         "base joints), sin (the same, frequencies at PyTorch's default init) or paper (tanh "
         "MLPs of all of q) (default: %(default)s)",

@@ -163,6 +163,13 @@ class System:
         return self.robot.base_mask
 
     @property
+    def joint_parents(self) -> tuple[int, ...]:
+        """The kinematic tree as ``(nq,)`` parent indices, the coordinate of each
+        coordinate's parent joint or ``-1`` for a joint attached to the world (see
+        :class:`~hybridsmm.components.GramMassMatrixNet`, ``parents``)."""
+        return self.robot.parents
+
+    @property
     def actuated_indices(self) -> tuple[int, ...]:
         """Coordinate index of each actuated joint."""
         return tuple(self.robot.joint_index(n) for n in self.actuated_joints)

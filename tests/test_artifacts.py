@@ -184,7 +184,8 @@ def test_qnet_is_saved_and_rebuilt_and_old_smmc_files_load_as_the_papers(tmp_pat
         q: artifacts.model_weights_path("r", "cartpole", "smmc", 64, 0, qnet=q)
         for q in (None, *QNETS)
     }
-    assert paths[None] == paths[DEFAULT_QNET] == paths["gram"]
+    assert paths[None] == paths[DEFAULT_QNET] == paths["gram_small"]
+    assert paths["gram"].name == "cartpole_smmc_gram_64_0.pt"
     assert len({paths[q] for q in QNETS}) == len(QNETS)
     assert paths["fourier"].name == "cartpole_smmc_fourier_64_0.pt"
     assert paths["paper"].name == "cartpole_smmc_paper_64_0.pt"

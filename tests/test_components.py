@@ -24,7 +24,13 @@ import torch
 import hybridsmm as hs
 from hybridsmm import components as C
 from hybridsmm.components._mlp import ACTIVATIONS
-from hybridsmm.exceptions import InvalidValueError, ShapeError, StructureError, UnknownNameError
+from hybridsmm.exceptions import (
+    CheckpointError,
+    InvalidValueError,
+    ShapeError,
+    StructureError,
+    UnknownNameError,
+)
 from hybridsmm.testing import euler_lagrange_torque
 
 torch.set_num_threads(1)
@@ -256,7 +262,14 @@ def _gram(seed=0, **kw):
 
 
 @pytest.mark.parametrize(
-    "kw", [{}, {"rank": 3}, {"periodic": (False, True, True), "radians": None}]
+    "kw",
+    [
+        {},
+        {"rank": 3},
+        {"periodic": (False, True, True), "radians": None},
+        {"parents": (-1, 0, 1)},  # a chain: the double cart-pole's tree
+        {"parents": (-1, 0, 0), "rank": 6},  # two branches on the base joint
+    ],
 )
 def test_gram_net_coriolis_matches_autograd_and_euler_lagrange(kw):
     """The Gram network's closed-form C q̇ equals the autograd reference and the
@@ -314,6 +327,69 @@ def test_gram_net_holds_the_cart_pole_mass_matrix_exactly():
                                rtol=1e-10, atol=1e-10)  # fmt: skip
 
 
+def test_gram_tree_holds_the_cart_pole_mass_matrix_exactly_and_keeps_its_masks():
+    """The tree-shaped factor (three rows and two units per body) holds the cart-pole's M
+    exactly: the cart's block is constant, the pole's reads cos θ, sin θ. Weights outside
+    the tree's masks have no effect: set them and M and C q̇ stay Pinocchio's."""
+    pin = C.PinocchioMassMatrix(_system("cartpole").robot)
+    sign = float(torch.sign(pin.mass_matrix(torch.zeros(1, 2, dtype=D))[0, 0, 1]))
+    mass = C.GramMassMatrixNet(
+        2, 2, rank=6, eps=1e-300, radians=(False, True), invariant=(True, False), parents=(-1, 0)
+    ).double()
+    r10 = math.sqrt(10.0)
+    with torch.no_grad():
+        first, last = mass.net.layers
+        first.weight.zero_()
+        first.weight[2:] = 1.0  # the pole's units, per radian: cos θ, sin θ
+        first.bias.copy_(torch.tensor([0.0, 0.0, math.pi / 2, 0.0], dtype=D))
+        a0 = torch.zeros(6, 2, dtype=D)
+        a0[0, 0], a0[3, 0], a0[5, 1] = 1.0, r10, 1.0  # cart; pole COM along x; pole rotation
+        last.bias.copy_(a0.reshape(-1))
+        w = torch.zeros(6, 2, 4, dtype=D)  # (row, column, unit)
+        w[3, 1, 2] = sign * 0.5 * r10
+        w[4, 1, 3] = 0.5 * r10
+        last.weight.copy_(w.reshape(12, 4))
+    q, v = _rand(50, 2, seed=1, scale=7.0), _rand(50, 2, seed=2, scale=7.0)
+    ref_m, ref_c = pin.mass_matrix(q), pin.coriolis_force(q, v)
+    torch.testing.assert_close(mass.mass_matrix(q), ref_m, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(mass.coriolis_force(q, v), ref_c, rtol=1e-10, atol=1e-10)
+    with torch.no_grad():  # outside the masks: the cart's units see nothing, its rows
+        first.weight[:2] = 5.0  # read only its units and only its own column
+        last.weight.view(6, 2, 4)[0:3, :, 2:] = 7.0
+        last.weight.view(6, 2, 4)[0:3, 1, :] = 3.0
+        last.bias.view(6, 2)[1, 1] = 9.0
+    torch.testing.assert_close(mass.mass_matrix(q), ref_m, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(mass.coriolis_force(q, v), ref_c, rtol=1e-10, atol=1e-10)
+
+
+def test_gram_tree_blocks_depend_only_on_their_path_through_training():
+    """Two branches on a base joint (parents -1, 0, 0): after optimiser steps on a random
+    loss, each body's rows are exactly zero outside its path and its block does not depend
+    on the other branch's coordinate (zero Jacobian entries), the base's block not on q."""
+    mass = _gram(parents=(-1, 0, 0), rank=9)
+    opt = torch.optim.AdamW(mass.parameters(), lr=0.05, weight_decay=1e-2)
+    for seed in range(5):
+        q = _rand(16, 3, seed=seed, scale=3.0)
+        loss = (mass.mass_matrix(q) - _rand(16, 3, 3, seed=10 + seed)).pow(2).sum()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    q = _rand(8, 3, seed=20, scale=3.0).requires_grad_(True)
+    A = mass.factor(q).reshape(8, 3, 3, 3)  # (batch, body, row, column)
+    path = torch.tensor([[1, 0, 0], [1, 1, 0], [1, 0, 1]], dtype=torch.bool)  # (body, column)
+    by_column = A.detach().transpose(-1, -2)  # (batch, body, column, row)
+    assert bool((by_column[:, ~path] == 0).all()) and bool((by_column[:, path] != 0).all())
+    for body, free in ((0, [1, 2]), (1, [2]), (2, [1])):
+        grad = torch.autograd.grad(A[:, body].sum(), q, retain_graph=True)[0]
+        assert bool((grad[:, free] == 0).all()), (body, free)
+        grad_sq = torch.autograd.grad(A[:, body].pow(2).sum(), q, retain_graph=True)[0]
+        assert bool((grad_sq[:, free] == 0).all()), (body, free)
+    y, Jt = mass.net.forward_jacobian_t(q.detach())
+    rows = Jt.reshape(8, 3, 3, 3, 3)  # (batch, input, body, row, column)
+    assert bool((rows[:, 2, 1] == 0).all()) and bool((rows[:, 1, 2] == 0).all())
+    assert bool((rows[:, :, 0] == 0).all())
+
+
 def test_gram_net_is_positive_definite_even_when_its_factor_vanishes():
     """M = R(AᵀA + εI)R ⪰ ε R²: with the factor zero M is exactly ε R², and with a large
     random factor its eigenvalues stay above that bound."""
@@ -348,6 +424,87 @@ def test_gram_net_rejects_bad_arguments():
     with pytest.raises(ShapeError, match="row scale"):
         C.GramMassMatrixNet(2).set_row_scale(torch.tensor([1.0, -1.0]))
     assert C.GramMassMatrixNet(4).rank == 24  # six rows per body by default
+    with pytest.raises(ShapeError, match="parents has 2 entries for nq=3"):
+        C.GramMassMatrixNet(3, parents=(-1, 0))
+    with pytest.raises(ShapeError, match="rank=4 is not a multiple of nq=3"):
+        C.GramMassMatrixNet(3, rank=4, parents=(-1, 0, 1))
+    for bad, msg in (((0, 0), r"parents\[0\] = 0"), ((-1, 5), r"parents\[1\] = 5"),
+                     ((-1, 2, 1), "cycle")):  # fmt: skip
+        with pytest.raises(InvalidValueError, match=msg):
+            C.GramMassMatrixNet(len(bad), parents=bad)
+    tree = C.GramMassMatrixNet(3, 4, parents=(-1, 0, 1))
+    assert tree.net.layers[0].out_features == 12  # width units per body
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(InvalidValueError, match="readout_scale must be positive"):
+            C.GramMassMatrixNet(2, readout_scale=bad)
+
+
+def test_gram_readout_scale_scales_the_start_away_from_a0():
+    """readout_scale c: the same seed gives a factor A0 + c (A - A0) at the start, so M
+    starts within O(c) of R² A0ᵀA0 = R²."""
+    q = _rand(32, 3, scale=3.0)
+    factors = []
+    for c in (1.0, 0.1):
+        torch.manual_seed(4)
+        factors.append(C.GramMassMatrixNet(3, 16, readout_scale=c).double().factor(q).detach())
+    a0 = torch.zeros(18, 3, dtype=D)
+    a0[:3] = torch.eye(3, dtype=D)
+    torch.manual_seed(4)
+    small = C.GramMassMatrixNet(3, 16, readout_scale=0.1).double()
+    loaded = C.GramMassMatrixNet(3, 16).double()
+    loaded.load_state_dict(small.state_dict())  # the start is recorded with the weights
+    assert loaded.readout_scale == 0.1
+    legacy = small.state_dict()
+    legacy["_extra_state"] = {"eps": 1e-6}  # saved before readout_scale was recorded
+    loaded.load_state_dict(legacy)
+    assert loaded.readout_scale == 1.0
+    # the weights are built in float32 (PyTorch's default) and scaled before .double()
+    torch.testing.assert_close(factors[1] - a0, 0.1 * (factors[0] - a0), rtol=0, atol=1e-7)
+    assert float((factors[0] - a0).abs().max()) > 0.1
+
+
+def test_gram_weights_load_only_into_the_same_kind_and_tree():
+    chain = C.GramMassMatrixNet(3, 4, parents=(-1, 0, 1)).double()
+    branches = C.GramMassMatrixNet(3, 4, parents=(-1, 0, 0)).double()
+    dense = C.GramMassMatrixNet(3, 12).double()  # the same parameter shapes as the trees
+    assert chain.net.layers[-1].weight.shape == dense.net.layers[-1].weight.shape
+    copy = C.GramMassMatrixNet(3, 4, parents=(-1, 0, 1)).double()
+    copy.load_state_dict(chain.state_dict())
+    q = _rand(5, 3)
+    torch.testing.assert_close(copy.mass_matrix(q), chain.mass_matrix(q), rtol=0, atol=0)
+    with pytest.raises(CheckpointError, match="joint tree"):
+        branches.load_state_dict(chain.state_dict())
+    with pytest.raises(CheckpointError, match="do not match|another kind"):
+        dense.load_state_dict(chain.state_dict())
+    with pytest.raises(CheckpointError, match="do not match|another kind"):
+        chain.load_state_dict(dense.state_dict())
+
+
+def test_mlp_masks_cut_connections_exactly_and_check_shapes():
+    """first_mask / last_mask: an output reading no unit is identically zero (bias too),
+    a unit sees only its inputs (zero Jacobian column, also through a periodic input);
+    gradcheck through the masked network."""
+    first = torch.tensor([[1, 0, 0], [1, 1, 0], [0, 0, 1], [1, 1, 1]], dtype=torch.bool)
+    last = torch.tensor([[1, 0, 0, 0], [0, 1, 1, 0], [0, 0, 0, 0]], dtype=torch.bool)
+    net = C.MLP(3, 3, (4, 5, 4), "tanh", periodic=(False, True, False), first_mask=first,
+                last_mask=last).double()  # fmt: skip
+    x = _rand(6, 3, scale=2.0)
+    y, J = net.forward_jacobian(x)
+    torch.testing.assert_close(y, net(x), rtol=1e-14, atol=1e-14)
+    assert bool((y[:, 2] == 0).all())  # reads no unit: zero, bias masked
+    assert bool((J[:, 2] == 0).all())
+    net2 = C.MLP(3, 1, (4,), "sin", periodic=(False, True, False), first_mask=first,
+                 last_mask=torch.tensor([[1, 0, 1, 0]], dtype=torch.bool)).double()  # fmt: skip
+    _, g = net2.forward_gradient(x)  # units 0 and 2: inputs 0 and 2 only
+    assert bool((g[:, 1] == 0).all()) and bool((g[:, [0, 2]] != 0).all())
+    xx = x[:2].clone().requires_grad_(True)
+    assert torch.autograd.gradcheck(net, (xx,))
+    with pytest.raises(ShapeError, match=r"first_mask has shape \(4, 2\)"):
+        C.MLP(3, 3, (4,), first_mask=torch.ones(4, 2, dtype=torch.bool))
+    with pytest.raises(ShapeError, match=r"last_mask has shape \(3, 5\)"):
+        C.MLP(3, 3, (4,), last_mask=torch.ones(3, 5, dtype=torch.bool))
+    with pytest.raises(ShapeError, match="at least one hidden layer"):
+        C.MLP(3, 3, (), first_mask=torch.ones(3, 3, dtype=torch.bool))
 
 
 def test_cholesky_net_is_positive_definite_everywhere():

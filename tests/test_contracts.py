@@ -79,6 +79,9 @@ MASS = {
     "gram_net_periodic": lambda: C.GramMassMatrixNet(
         3, 16, rank=4, periodic=(True, False, True)
     ).double(),
+    "gram_net_tree_branches": lambda: C.GramMassMatrixNet(
+        3, 8, radians=(False, True, True), invariant=(True, False, False), parents=(-1, 0, 0)
+    ).double(),
     **{f"pinocchio_{s}": (lambda s=s: C.PinocchioMassMatrix(_robot(s))) for s in ALL_SYSTEMS},
     "constant_fixed": lambda: C.ConstantMassMatrix([[2.0, 0.3], [0.3, 1.0]]),
     "constant_learnable": lambda: C.ConstantMassMatrix([[2.0, 0.3], [0.3, 1.0]], learnable=True),

@@ -237,7 +237,7 @@ def test_periodic_models_are_kept_and_reported_apart(tmp_path):
     b = model_weights_path(tmp_path, "furuta", "smmc", 8192, 0, periodic=True)
     assert a != b
     recs = [
-        {"cell": {"params": {"system": "furuta", "model": "smmc", "n_train": 256, "qnet": "gram",
+        {"cell": {"params": {"system": "furuta", "model": "smmc", "n_train": 256, "qnet": "gram_small",
                              **extra}},
          "result": {"metrics": {"test_mse": mse}}}
         for extra, mse in (({}, 2.0), ({"periodic": True}, 0.1))
@@ -257,7 +257,7 @@ def test_periodic_models_are_kept_and_reported_apart(tmp_path):
            for m, v in (("smmc", 3.0), ("bbnn", 6.0))]  # fmt: skip
     new = {"cell": {"params": {"system": "furuta", "model": "smmc", "n_train": 256, "seed": 0,
                                "dissipation_form": "passive"}},
-           "result": {"config": {"dissipation_form": "passive", "qnet": "gram"},
+           "result": {"config": {"dissipation_form": "passive", "qnet": "gram_small"},
                       "metrics": {"test_mse": 0.3}}}  # fmt: skip
     table = generalization_table([*old, new])["furuta"]
     assert table["smmc[qnet=paper]"][256].median == 3.0
@@ -272,7 +272,7 @@ def test_table1_counts_converged_plans_and_labels_the_bigger_bbnn():
     def rec(model, seed, n, J, ok):
         params = {"system": "cartpole", "model": model, "seed": seed, "n_train": n}
         if model == "smmc":  # today's networks (a record without them is qnet "paper")
-            params["qnet"] = "gram"
+            params["qnet"] = "gram_small"
         result = {"J": J, "final_distance": 10 * J, "solver": {"success": ok}}
         return {"cell": {"params": params}, "result": result}
 
@@ -295,7 +295,7 @@ def test_fig2_ratio_is_per_seed_and_checked_against_the_claim():
     def rec(model, seed, mse, periodic=False):
         p = {"system": "acrobot", "model": model, "n_train": 256, "seed": seed}
         if model == "smmc":
-            p["qnet"] = "gram"
+            p["qnet"] = "gram_small"
         if periodic:
             p["periodic"] = True
         return {"cell": {"params": p}, "result": {"metrics": {"test_mse": mse}}}
@@ -373,7 +373,7 @@ def test_friction_results_are_kept_apart_from_the_paper_ones(tmp_path):
     assert paper.name == "cartpole_smmc_8_0.pt" and friction != paper
     recs = [
         {"cell": {"params": {"system": "cartpole", "model": "smmc", "n_train": 8,
-                             "qnet": "gram", **v}},
+                             "qnet": "gram_small", **v}},
          "result": {"J": J}}
         for v, J in (({}, 1.0), ({"variant": "friction"}, 3.0))
     ]  # fmt: skip

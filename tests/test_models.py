@@ -228,6 +228,91 @@ def test_builders_widths_dtype_and_learnable_terms():
     assert known.learnable_parameters() == [] and known.fused
 
 
+@pytest.mark.parametrize("qnet", hs.builders.QNETS)
+@pytest.mark.parametrize("name", ["cartpole", "double_cartpole"])
+def test_from_urdf_learned_terms_are_the_smmc_networks(name, qnet):
+    """``from_urdf`` with learned M, V, B builds the networks of ``build_model("smmc")``
+    for the same ``qnet`` (same seed: same weights), base joints left out of M."""
+    s = _system(name)
+    learned = dict.fromkeys(("mass", "potential", "input", "dissipation"), "learned")
+    torch.manual_seed(3)
+    a = hs.from_urdf(s, **learned, qnet=qnet)
+    torch.manual_seed(3)
+    b = hs.build_model("smmc", s, qnet=qnet)
+    assert hs.builders.qnet_of(a) == qnet
+    for term in ("mass", "potential", "input"):
+        sa, sb = getattr(a, term).state_dict(), getattr(b, term).state_dict()
+        assert sa.keys() == sb.keys(), term
+        for k in sa:
+            torch.testing.assert_close(sa[k], sb[k], rtol=0, atol=0, msg=f"{term}.{k}")
+    q = _rand(6, s.nq)
+    with torch.no_grad():
+        torch.testing.assert_close(a.mass_matrix(q), b.mass_matrix(q), rtol=0, atol=0)
+        moved = q.clone()
+        moved[:, 0] += 0.7  # the base joint: M does not depend on it, except for "paper"
+        same = torch.allclose(a.mass_matrix(moved), a.mass_matrix(q), rtol=1e-12, atol=0)
+    assert same == (qnet != "paper")
+
+
+def test_gram_small_is_gram_with_a_tenth_of_the_readout():
+    s = _system("double_cartpole")
+    nets = {}
+    for qnet in ("gram", "gram_small"):
+        torch.manual_seed(7)
+        nets[qnet] = hs.build_model("smmc", s, qnet=qnet)
+    a, b = nets["gram"].mass.net.layers, nets["gram_small"].mass.net.layers
+    torch.testing.assert_close(b[0].weight, a[0].weight, rtol=0, atol=0)
+    torch.testing.assert_close(b[-1].bias, a[-1].bias, rtol=0, atol=0)
+    torch.testing.assert_close(b[-1].weight, hs.builders.GRAM_SMALL_READOUT * a[-1].weight,
+                               rtol=1e-6, atol=0)  # fmt: skip
+    assert [hs.builders.qnet_of(m) for m in nets.values()] == ["gram", "gram_small"]
+
+
+def test_tree_qnet_follows_each_robots_joint_tree():
+    """qnet="tree": the Gram mass network gets the URDF's joint tree (a chain for the
+    bundled systems and a 6-joint arm), and refuses to be built without one."""
+    for name, parents in (
+        ("cartpole", (-1, 0)),
+        ("double_cartpole", (-1, 0, 1)),
+        ("ur5", (-1, 0, 1, 2, 3, 4)),
+    ):
+        s = _system(name) if name != "ur5" else hs.systems.load("ur5")
+        assert s.joint_parents == parents
+        model = hs.build_model("smmc", s, qnet="tree")
+        assert hs.builders.qnet_of(model) == "tree" and model.mass.parents == parents
+        q = _rand(4, s.nq)
+        assert bool((torch.linalg.eigvalsh(model.mass_matrix(q)) > 0).all())
+    with pytest.raises(hs.exceptions.InvalidValueError, match="pass parents"):
+        hs.builders.smmc(2, 1, qnet="tree")
+
+
+def test_from_urdf_takes_modules_and_refuses_the_wrong_kind():
+    s = _system("acrobot")
+    known = hs.from_urdf(s)
+    q, x, u = _rand(5, 2), _rand(5, 4), _rand(5, 1)
+    given = hs.from_urdf(
+        s,
+        mass=C.PinocchioMassMatrix(s.robot),
+        potential=C.PinocchioPotential(s.robot),
+        input=s.selection_matrix(),
+        dissipation=C.ZeroDissipation(2),
+    )
+    with torch.no_grad():
+        torch.testing.assert_close(given.state_derivative(x, u), known.state_derivative(x, u))
+    net = C.CholeskyMassMatrixNet(2, (8,), "tanh").double()
+    custom = hs.from_urdf(s, mass=net)
+    assert custom.mass is net
+    torch.testing.assert_close(custom.mass_matrix(q), net(q))
+    with pytest.raises(
+        hs.exceptions.UnknownNameError, match="mass term; valid: .* or a MassMatrix"
+    ):
+        hs.from_urdf(s, mass=C.ZeroPotential(2))
+    with pytest.raises(hs.exceptions.InvalidValueError, match="not a CholeskyMassMatrixNet"):
+        hs.from_urdf(s, mass=net, armature=[0.1, 0.1])
+    with pytest.raises(hs.exceptions.UnknownNameError, match="unknown qnet 'deep'"):
+        hs.from_urdf(s, mass="learned", qnet="deep")
+
+
 def test_known_plus_residual_starts_at_the_known_model():
     s = _system("furuta", "friction")
     known = hs.from_urdf(s, dissipation="known")

@@ -136,6 +136,15 @@ class MLP(nn.Module):
             :math:`n \\in \\{-1, 0, 1\\}^{n_\\theta}`. The frequencies are still trained (the
             network is not made periodic). No effect on a network without ``radians``
             inputs (e.g. periodic ones); recorded as the attribute ``harmonics`` either way.
+        first_mask: optional ``(hidden[0], in_features)`` boolean connectivity of the first
+            layer: which inputs each first-hidden unit sees (a periodic input's two
+            features both follow its entry). The other weights are multiplied by zero in
+            every pass, so the unit's function, Jacobian and gradient do not depend on those
+            inputs, exactly, whatever training does to the stored weights.
+        last_mask: optional ``(out_features, hidden[-1])`` boolean connectivity of the last
+            layer: which units of the last hidden layer each output reads. An output that
+            reads none is identically zero (its bias is masked too). Both masks need at
+            least one hidden layer.
 
     Normalisation (:meth:`set_normalization`, identity until set): the network computes
     :math:`y = s_y \\odot \\mathrm{net}\\big((x - \\mu_x) / s_x\\big)` with fixed buffers
@@ -158,6 +167,8 @@ class MLP(nn.Module):
         ignore: Sequence[bool] | None = None,
         radians: Sequence[bool] | None = None,
         harmonics: int | None = None,
+        first_mask: torch.Tensor | None = None,
+        last_mask: torch.Tensor | None = None,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -189,6 +200,7 @@ class MLP(nn.Module):
                 f"unknown first_activation {first_activation!r}; valid ones: {list(ACTIVATIONS)}"
             )
         self.in_features, self.out_features = in_features, out_features
+        self._set_masks(first_mask, last_mask, tuple(hidden), lin, per)
         if zero_last:
             nn.init.zeros_(self.layers[-1].weight)
             if last_bias:
@@ -207,6 +219,54 @@ class MLP(nn.Module):
         self.register_buffer("in_scale", torch.ones(in_features))
         self.register_buffer("out_scale", torch.ones(out_features))
         self._normalized = False  # identity buffers: skip the two elementwise operations
+
+    def _set_masks(self, first_mask, last_mask, hidden, lin, per) -> None:
+        """Register the connectivity masks (``first_mask``, ``last_mask``) as buffers over
+        the layers' weights; see the class docstring."""
+        self._first_masked = first_mask is not None
+        self._last_masked = last_mask is not None
+        if not (self._first_masked or self._last_masked):
+            return
+        if not hidden:
+            raise ShapeError("first_mask and last_mask need at least one hidden layer")
+        dtype = torch.get_default_dtype()
+        if self._first_masked:
+            m = torch.as_tensor(first_mask, dtype=torch.bool)
+            if m.shape != (hidden[0], self.in_features):
+                raise ShapeError(
+                    f"first_mask has shape {tuple(m.shape)}, expected "
+                    f"({hidden[0]}, {self.in_features}) = (hidden[0], in_features)"
+                )
+            features = m[:, lin + per + per]  # the first layer's columns, as _embed orders them
+            self.register_buffer("_first_mask", features.to(dtype), persistent=False)
+        if self._last_masked:
+            m = torch.as_tensor(last_mask, dtype=torch.bool)
+            if m.shape != (self.out_features, hidden[-1]):
+                raise ShapeError(
+                    f"last_mask has shape {tuple(m.shape)}, expected "
+                    f"({self.out_features}, {hidden[-1]}) = (out_features, hidden[-1])"
+                )
+            self.register_buffer("_last_mask", m.to(dtype), persistent=False)
+            self.register_buffer("_last_bias_mask", m.any(-1).to(dtype), persistent=False)
+
+    def _weight(self, i: int) -> torch.Tensor:
+        """Layer ``i``'s weight as the network uses it (masked where a mask is set)."""
+        w = self.layers[i].weight
+        if i == 0 and self._first_masked:
+            return w * self._first_mask.to(w.dtype)
+        if i == len(self.layers) - 1 and self._last_masked:
+            return w * self._last_mask.to(w.dtype)
+        return w
+
+    def _linear(self, i: int, h: torch.Tensor) -> torch.Tensor:
+        """Layer ``i``'s affine map of ``h``, with the masks applied."""
+        layer = self.layers[i]
+        if not (self._first_masked or self._last_masked):
+            return layer(h)
+        b = layer.bias
+        if b is not None and i == len(self.layers) - 1 and self._last_masked:
+            b = b * self._last_bias_mask.to(b.dtype)
+        return nn.functional.linear(h, self._weight(i), b)
 
     def _radian_columns(self) -> list[tuple[int, int]]:
         """``(input index, first-layer column)`` of each ``radians`` input."""
@@ -356,9 +416,9 @@ class MLP(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """``(..., in_features) -> (..., out_features)``."""
         h = self._embed(self._normalize_in(x))
-        for i, layer in enumerate(self.layers[:-1]):
-            h = _value(self._activation_of(i), layer(h))
-        y = self.layers[-1](h)
+        for i in range(len(self.layers) - 1):
+            h = _value(self._activation_of(i), self._linear(i, h))
+        y = self._linear(len(self.layers) - 1, h)
         return y * self.out_scale.to(y.dtype) if self._normalized else y
 
     def forward_jacobian(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -390,17 +450,18 @@ class MLP(nn.Module):
     def _forward_jacobian_t(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self._embed(x)
         Jt = None  # None: not started (the first layer applies the embedding's Jacobian)
-        for i, layer in enumerate(self.layers[:-1]):
-            h, dh = _act(self._activation_of(i), layer(h))
-            WJ = self._first_layer_t(x, layer.weight) if Jt is None else Jt @ layer.weight.T
+        n = len(self.layers) - 1  # the last layer's index
+        for i in range(n):
+            h, dh = _act(self._activation_of(i), self._linear(i, h))
+            W = self._weight(i)
+            WJ = self._first_layer_t(x, W) if Jt is None else Jt @ W.T
             Jt = WJ * dh.unsqueeze(-2)
-        last = self.layers[-1]
-        y = last(h)
+        y = self._linear(n, h)
         if Jt is None:
-            Jt = self._first_layer_t(x, last.weight)
+            Jt = self._first_layer_t(x, self._weight(n))
             Jt = Jt.expand(*x.shape[:-1], self.in_features, self.out_features)
         else:
-            Jt = Jt @ last.weight.T
+            Jt = Jt @ self._weight(n).T
         return y, Jt
 
     def forward_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -427,14 +488,14 @@ class MLP(nn.Module):
 
     def _forward_gradient(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h, slopes = self._embed(x), []
-        for i, layer in enumerate(self.layers[:-1]):
-            h, dh = _act(self._activation_of(i), layer(h))
+        n = len(self.layers) - 1  # the last layer's index
+        for i in range(n):
+            h, dh = _act(self._activation_of(i), self._linear(i, h))
             slopes.append(dh)
-        last = self.layers[-1]
-        y = last(h)
-        g = last.weight[0]
-        for layer, dh in zip(reversed(self.layers[:-1]), reversed(slopes), strict=True):
-            g = (g * dh) @ layer.weight
+        y = self._linear(n, h)
+        g = self._weight(n)[0]
+        for i in reversed(range(n)):
+            g = (g * slopes[i]) @ self._weight(i)
         if not slopes:
             g = g.expand(*x.shape[:-1], g.shape[-1])
         return y, self._to_input(x, g.unsqueeze(-1)).squeeze(-1)

@@ -422,6 +422,16 @@ class GramMassMatrixNet(MassMatrix):
     periodic; non-angular coordinates enter with real frequencies); a prismatic joint's
     coordinate enters :math:`J_b` linearly, which the sinusoids approximate.
 
+    With the kinematic tree (``parents``) the factor takes the tree's structure too: each
+    body :math:`b` (the one its joint moves) has its own block of ``rank / nq`` rows and
+    its own ``width`` sinusoids, which see only the coordinates of the joints on the path
+    from the world to :math:`b`, and the block's columns vanish outside that path. That is
+    exact, since :math:`J_b` has a column only for the joints that move :math:`b` and
+    depends only on their coordinates; it leaves each block a function of fewer angles (a
+    serial chain's first link of none but the base's, its last of all), which a few
+    samples pin down far better than one dense factor of all the angles. The masks hold
+    at every pass (:class:`~hybridsmm.components.MLP`'s ``first_mask``, ``last_mask``).
+
     The Coriolis force comes in the same pass from the forward-propagated input Jacobian
     of the factor, :math:`\dot A = \sum_k \partial_k A\, \dot q_k` (with
     :math:`\tilde A = A R`):
@@ -435,10 +445,10 @@ class GramMassMatrixNet(MassMatrix):
 
     Args:
         nq: number of coordinates.
-        width: number of sinusoidal units :math:`h`.
+        width: number of sinusoidal units :math:`h` (per body with ``parents``).
         rank: rows of :math:`A` (default ``6 nq``: six per rigid body, exact for a tree of
             ``nq`` one-degree-of-freedom joints; ``3 nq`` is enough for a planar one). At
-            least ``nq``.
+            least ``nq``; a multiple of ``nq`` with ``parents``.
         eps: the bound :math:`\epsilon` of :math:`R^{-1} M R^{-1} \succeq \epsilon I`.
         periodic: optional ``(nq,)`` mask of angular coordinates fed as
             ``(cos q_i, sin q_i)`` (see :class:`~hybridsmm.components.MLP`); ``None``: raw.
@@ -448,10 +458,19 @@ class GramMassMatrixNet(MassMatrix):
             initialisation (default 1; see :class:`~hybridsmm.components.MLP`).
         invariant: optional ``(nq,)`` mask of coordinates :math:`M` does not depend on (the
             joints attached to the world, see :class:`CholeskyMassMatrixNet`).
+        parents: optional ``(nq,)`` kinematic tree: the coordinate of each coordinate's
+            parent joint, ``-1`` for a joint attached to the world
+            (:attr:`~hybridsmm.systems.System.joint_parents`); ``None``: one dense factor.
+        readout_scale: the read-out's weights start at PyTorch's default initialisation
+            times this. The sinusoids then add about :math:`n_q c^2` to the diagonal of
+            :math:`A^\top A` at the start (:math:`c` = ``readout_scale``; less with
+            ``parents``), against :math:`A_0^\top A_0 = I`.
 
     Raises:
-        ShapeError: ``rank < nq``, a mask of the wrong size.
-        InvalidValueError: ``eps`` not positive and finite, or bad ``harmonics``.
+        ShapeError: ``rank < nq``, a mask of the wrong size, ``rank`` not a multiple of
+            ``nq`` with ``parents``.
+        InvalidValueError: ``eps`` not positive and finite, bad ``harmonics``, ``parents``
+            that are not a tree (an index out of range, a joint its own ancestor).
     """
 
     #: no positive-semidefinite residual form (the calibration's flag for residual terms)
@@ -467,6 +486,8 @@ class GramMassMatrixNet(MassMatrix):
         radians: Sequence[bool] | None = None,
         harmonics: int | None = 1,
         invariant: Sequence[bool] | None = None,
+        parents: Sequence[int] | None = None,
+        readout_scale: float = 1.0,
     ):
         super().__init__()
         rank = 6 * nq if rank is None else int(rank)
@@ -474,22 +495,39 @@ class GramMassMatrixNet(MassMatrix):
             raise ShapeError(f"rank={rank} < nq={nq}: A(q)ᵀA(q) would be singular")
         if not (math.isfinite(eps) and eps > 0):
             raise InvalidValueError(f"eps must be positive and finite, got {eps!r}")
+        if not (math.isfinite(readout_scale) and readout_scale > 0):
+            raise InvalidValueError(
+                f"readout_scale must be positive and finite, got {readout_scale!r} (a zero "
+                "read-out leaves the sinusoids without a gradient)"
+            )
         _check_invariant(invariant, nq)
         self.nq, self.rank, self.eps = nq, rank, float(eps)
+        self.readout_scale = float(readout_scale)
+        self.parents = None if parents is None else _tree(parents, nq)
+        masks, a0 = {}, torch.zeros(rank, nq)
+        if self.parents is None:
+            units = width
+            a0[:nq] = torch.eye(nq)
+        else:
+            if rank % nq:
+                raise ShapeError(f"rank={rank} is not a multiple of nq={nq} (rows per body)")
+            units = width * nq
+            masks = _tree_masks(self.parents, width, rank // nq)
+            a0[torch.arange(nq) * (rank // nq), torch.arange(nq)] = 1.0  # each block's e_b
         self.net = MLP(
             nq,
             rank * nq,
-            (width,),
+            (units,),
             "sin",
             periodic=periodic_inputs(periodic, nq),
             radians=radians,
             harmonics=harmonics if radians is not None and any(radians) else None,
             ignore=invariant,
+            **masks,
         )
-        with torch.no_grad():  # A ≈ [I; 0] + the sinusoids' read-out at PyTorch's init
-            a0 = torch.zeros(rank, nq)
-            a0[:nq] = torch.eye(nq)
+        with torch.no_grad():  # A = A0 + the sinusoids' read-out, A0ᵀA0 = I
             self.net.layers[-1].bias.copy_(a0.reshape(-1))
+            self.net.layers[-1].weight.mul_(readout_scale)
         self.register_buffer("row_scale", torch.ones(nq))
 
     def set_row_scale(self, scale: torch.Tensor) -> None:
@@ -503,17 +541,31 @@ class GramMassMatrixNet(MassMatrix):
         self.row_scale.copy_(_checked_row_scale(scale, self.row_scale))
 
     def get_extra_state(self) -> dict:
-        r"""The bound :math:`\epsilon`, saved in the ``state_dict``."""
-        return {"eps": self.eps}
+        r"""The bound :math:`\epsilon`, the read-out's initial scale (a record of how the
+        network started) and, with ``parents``, the tree, saved in the ``state_dict``."""
+        state = {"eps": self.eps, "readout_scale": self.readout_scale}
+        if self.parents is not None:
+            state["parents"] = list(self.parents)
+        return state
 
     def set_extra_state(self, state: dict) -> None:
-        """Restore the constants saved by :meth:`get_extra_state`.
+        """Restore the constants saved by :meth:`get_extra_state` (weights saved before
+        ``readout_scale`` was recorded started at 1).
 
         Raises:
-            CheckpointError: the state of another kind of mass matrix.
+            CheckpointError: the state of another kind of mass matrix, or of another tree.
         """
-        _check_extra_state(self, state, ("eps",), exact=True)
-        self.eps = float(state["eps"])
+        keys = ("eps",) if self.parents is None else ("eps", "parents")
+        given = dict(state) if isinstance(state, dict) else state
+        scale = given.pop("readout_scale", 1.0) if isinstance(given, dict) else 1.0
+        _check_extra_state(self, given, keys, exact=True)
+        if self.parents is not None and tuple(given["parents"]) != self.parents:
+            raise CheckpointError(
+                f"the weights were saved for the joint tree {list(given['parents'])}, this "
+                f"network has {list(self.parents)}"
+            )
+        self.eps = float(given["eps"])
+        self.readout_scale = float(scale)
 
     @property
     def harmonics(self) -> int | None:
@@ -567,6 +619,51 @@ class GramMassMatrixNet(MassMatrix):
     def cholesky_and_coriolis(self, q, v):
         M, cv = self._mass_and_coriolis(q, v)
         return torch.linalg.cholesky(M), cv
+
+
+def _tree(parents: Sequence[int], nq: int) -> tuple[int, ...]:
+    """``parents`` checked to be a tree over ``nq`` coordinates (``-1``: the world).
+
+    Raises:
+        ShapeError: not ``nq`` entries.
+        InvalidValueError: an entry out of range, or a cycle.
+    """
+    out = tuple(int(p) for p in parents)
+    if len(out) != nq:
+        raise ShapeError(f"parents has {len(out)} entries for nq={nq}; one per coordinate")
+    for i, p in enumerate(out):
+        if not -1 <= p < nq or p == i:
+            raise InvalidValueError(
+                f"parents[{i}] = {p}: pass the coordinate of the parent joint (0 <= p < {nq}, "
+                "not the joint itself) or -1 for the world, e.g. system.joint_parents"
+            )
+    for i in range(nq):  # a path to the world from every joint: no cycle
+        seen, j = set(), i
+        while j != -1:
+            if j in seen:
+                raise InvalidValueError(f"parents {list(out)} has a cycle through joint {j}")
+            seen.add(j)
+            j = out[j]
+    return out
+
+
+def _tree_masks(parents: tuple[int, ...], width: int, rows: int) -> dict:
+    """The Gram factor's connectivity for the tree ``parents``: ``width`` units and ``rows``
+    rows per body; body ``b`` sees and fills only the coordinates on its path to the world."""
+    nq = len(parents)
+    path = torch.zeros(nq, nq, dtype=torch.bool)  # path[b, i]: joint i moves body b
+    for b in range(nq):
+        j = b
+        while j != -1:
+            path[b, j] = True
+            j = parents[j]
+    body_of_unit = torch.arange(nq).repeat_interleave(width)  # (nq width,)
+    first = path[body_of_unit]  # (units, nq)
+    body_of_row = torch.arange(nq).repeat_interleave(rows)  # (rank,)
+    # output (a, i), row-major: reads the units of body(a) when joint i moves body(a)
+    entry = path[body_of_row].reshape(-1)  # (rank nq,)
+    same_body = body_of_row.repeat_interleave(nq).unsqueeze(-1) == body_of_unit  # (rank nq, units)
+    return {"first_mask": first, "last_mask": same_body & entry.unsqueeze(-1)}
 
 
 class PinocchioMassMatrix(MassMatrix):

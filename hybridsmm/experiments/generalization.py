@@ -91,8 +91,8 @@ def run_generalization(
             :func:`hybridsmm.builders.smmc`; the paper: raw angles).
         dissipation_form: form of a learned :math:`\\tilde F` (``"passive"``, ``"rest"``,
             ``"free"``: the paper's; see :class:`~hybridsmm.components.DissipationNet`).
-        qnet: an SMM-C's configuration networks (``"gram"``, ``"fourier"``, ``"sin"``,
-            ``"paper"``; see :func:`hybridsmm.builders.smmc`).
+        qnet: an SMM-C's configuration networks (``"gram_small"``, ``"gram"``, ``"tree"``,
+            ``"fourier"``, ``"sin"``, ``"paper"``; see :func:`hybridsmm.builders.smmc`).
         **config: further :class:`~hybridsmm.training.TrainingConfig` fields.
 
     Returns:

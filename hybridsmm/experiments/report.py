@@ -241,7 +241,7 @@ _MODEL_COLORS = {"bbnn": "C0", "smmc": "C1", "smm": "C2", "prior": "C3", "true":
 #: line styles of SMM-C cells with non-default configuration networks in Fig. 2 (drawn
 #: faded, without their band): the paper's dotted, the earlier ``"sin"`` dash-dotted and
 #: ``"fourier"`` dashed (circles, where the periodic cells have squares)
-_OTHER_QNET_LINES = {"paper": ":", "sin": "-.", "fourier": "--"}
+_OTHER_QNET_LINES = {"paper": ":", "sin": ":", "fourier": "-.", "gram": "--"}
 
 
 def plot_fig2(

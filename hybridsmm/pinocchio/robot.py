@@ -68,6 +68,8 @@ class PinocchioRobot:
         base_mask: ``(nq,)`` booleans, True for the joints attached to the world frame.
             Moving such a joint moves everything it carries rigidly, which leaves the
             kinetic energy unchanged: the mass matrix does not depend on these coordinates.
+        parents: ``(nq,)`` the kinematic tree: the coordinate of each joint's parent joint,
+            ``-1`` for a joint attached to the world.
         body_names: link name of the body each joint moves, in joint order.
     """
 
@@ -95,6 +97,10 @@ class PinocchioRobot:
         self.angle_mask: tuple[bool, ...] = tuple(angle)
         self.base_mask: tuple[bool, ...] = tuple(
             int(model.parents[j]) == 0 for j in range(1, model.njoints)
+        )
+        # 1-DoF joints: joint j (1-based, 0 is the world) is coordinate j - 1
+        self.parents: tuple[int, ...] = tuple(
+            int(model.parents[j]) - 1 for j in range(1, model.njoints)
         )
         self._continuous = np.array(cont)
         # index maps: minimal coordinate i -> Pinocchio q index

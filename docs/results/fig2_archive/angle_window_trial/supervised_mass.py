@@ -26,6 +26,7 @@ from hybridsmm.components import CholeskyMassMatrixNet
 from hybridsmm.components._mlp import MLP
 from hybridsmm.data import paper_test_set, sample_transitions, train_val_split
 from hybridsmm.metrics import one_step_errors
+from hybridsmm.protocol import paper_widths
 from hybridsmm.scaling import calibrate
 
 torch.set_num_threads(1)
@@ -34,8 +35,10 @@ sys_ = hs.systems.load(system)
 nq, amask = sys_.nq, torch.tensor(sys_.angle_mask)
 train, _ = train_val_split(sample_transitions(sys_, 1024, 0), 0.1, 0)
 torch.manual_seed(0)
+# the tanh Cholesky network mass="learned" built when this trial ran (before qnet="gram")
+paper_mass = CholeskyMassMatrixNet(nq, paper_widths(system)[0], "tanh")
 model = hs.from_urdf(
-    sys_, mass="learned", potential="known", input="known", dissipation="zero"
+    sys_, mass=paper_mass, potential="known", input="known", dissipation="zero"
 ).double()
 per = _periodic(inputs == "periodic", sys_.angle_mask, nq)
 model.mass = CholeskyMassMatrixNet(nq, (width,) * 3, diag_init=10.0, periodic=per).double()

@@ -31,6 +31,7 @@ from hybridsmm.components.mass_matrix import CholeskyMassMatrixNet
 from hybridsmm.components.potential import PotentialNet
 from hybridsmm.data import paper_test_set, sample_transitions, train_val_split
 from hybridsmm.metrics import test_mse
+from hybridsmm.protocol import paper_widths
 from hybridsmm.scaling import calibrate
 from hybridsmm.training import Trainer, TrainingConfig
 
@@ -48,7 +49,11 @@ sys_ = hs.systems.load(system)
 train, val = train_val_split(sample_transitions(sys_, n, seed), 0.1, seed)
 torch.manual_seed(seed)
 if kind == "Monly":
-    model = hs.from_urdf(sys_, mass="learned", potential="known", input="known", dissipation="zero")
+    # the tanh Cholesky network mass="learned" built when this trial ran (before qnet="gram")
+    paper_mass = CholeskyMassMatrixNet(sys_.nq, paper_widths(system)[0], "tanh")
+    model = hs.from_urdf(
+        sys_, mass=paper_mass, potential="known", input="known", dissipation="zero"
+    )
 else:
     extra = {"qnet": "paper"} if kind == "smmc" else {}
     model = build_model(kind, sys_, periodic="per" in tokens, **extra)

@@ -5,9 +5,10 @@ dt = 0.01 s, one RK4 step of the URDF's dynamics), 2000 epochs, patience 500.
 
     python unseen_panda.py MODEL N SEED
 
-MODEL: ``bbnn``, ``gram``, ``fourier`` (the SMM-C's ``qnet``), ``gram+wide`` (the Gram mass
-network with 128 harmonics instead of 32), ``gram+urdfM`` (the URDF's mass matrix, the rest
-learned). Test set: 8192 transitions of another seed. Appends to ``unseen.jsonl``.
+MODEL: ``bbnn``, ``gram``, ``fourier``, ``tree`` (the SMM-C's ``qnet``), ``gram+wide`` (the
+Gram mass network with 128 harmonics instead of 32), ``gram+urdfM`` (the URDF's mass matrix,
+the rest learned), ``gram+small``, ``tree+small`` (the Gram read-out's weights started at a
+tenth of PyTorch's initialisation; ``gram+small`` is ``qnet="gram_small"``'s network). Test set: 8192 transitions of another seed. Appends to ``unseen.jsonl``.
 """
 
 import json
@@ -64,6 +65,9 @@ if "wide" in kind:  # the Gram mass network with 128 harmonics
     model.mass = hs.components.GramMassMatrixNet(
         7, 128, radians=system.angle_mask, invariant=system.base_joint_mask
     ).double()
+if "small" in kind:  # the Gram read-out's weights at a tenth of PyTorch's initialisation
+    with torch.no_grad():
+        model.mass.net.layers[-1].weight.mul_(0.1)
 if "urdfM" in kind:
     model.mass = hs.components.PinocchioMassMatrix(system.robot)
 t0 = time.perf_counter()

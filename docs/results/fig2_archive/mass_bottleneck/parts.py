@@ -16,8 +16,10 @@ import time
 import torch
 
 import hybridsmm as hs
+from hybridsmm.components import CholeskyMassMatrixNet
 from hybridsmm.data import paper_test_set, sample_transitions, train_val_split
 from hybridsmm.metrics import test_mse
+from hybridsmm.protocol import paper_widths
 from hybridsmm.training import Trainer, TrainingConfig
 
 VARIANTS = {
@@ -35,7 +37,12 @@ name, system, n, seed = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv
 sys_ = hs.systems.load(system)
 train, val = train_val_split(sample_transitions(sys_, n, seed), 0.1, seed)
 torch.manual_seed(seed)
-model = hs.from_urdf(sys_, **VARIANTS[name])
+# the networks "learned" built when this trial ran (before qnet="gram"): tanh, and a
+# Cholesky mass network without diag_init
+kw = dict(VARIANTS[name])
+if kw["mass"] == "learned":
+    kw["mass"] = CholeskyMassMatrixNet(sys_.nq, paper_widths(system)[0], "tanh")
+model = hs.from_urdf(sys_, qnet="paper", **kw)
 t0 = time.perf_counter()
 config = TrainingConfig(epochs=2000, patience=500, seed=seed, progress=False)
 res = Trainer(model, config).fit(train, val)
