@@ -141,21 +141,24 @@ def smmc(
 
     ``"gram_small"``, the default, is ``"gram"`` with the read-out's weights started at
     :data:`GRAM_SMALL_READOUT` times PyTorch's initialisation: with PyTorch's, the sinusoids
-    add about :math:`n_q` times the identity to :math:`A^\top A` at the start, so that
+    add about :math:`n_q` times the identity to :math:`A^\\top A` at the start, so that
     :math:`M` starts dominated by random structure; with a tenth, a few per cent. In the
     screens it lowered the SMM-C's test error in 12 of 13 cells, 1.1–4.7× (N = 256 on the
     four paper systems, three seeds on the acrobot and double cart-pole, and N = 1024), and
     matched it in the 13th (double cart-pole, N = 2048: 6.35e-5 against 6.28e-5;
     ``docs/results/fig2_archive/tree_and_readout_trial``).
 
-    ``"tree"`` is ``"gram"`` with the factor shaped by the kinematic tree (``parents``,
+    ``"tree"`` is ``"gram_small"`` with the factor shaped by the kinematic tree (``parents``,
     which :func:`build_model` passes): one block of rows and ``hidden[0]`` sinusoids per
     body, seeing only the joints that move it
     (:class:`~hybridsmm.components.GramMassMatrixNet`, ``parents``). It knows the joint
     tree, nothing of the inertias, and matters on long chains: fitted by regression to the
     Panda arm's true :math:`M` at 1024 positions near a working pose (4000 steps), the
-    dense factor's Coriolis force was off by 50 % (RMS) on fresh positions, the tree's by
-    8 %.
+    dense factor's Coriolis force was off by 13 % (RMS) on fresh positions, the tree's by
+    6.5 % (both with the small start; 50 % and 8 % with PyTorch's), and trained on 1024
+    transitions the tree SMM-C's test error was 0.24 against ``"gram_small"``'s 0.47 (the
+    BBNN's 1.15). On the paper's two- and three-joint robots it was not better than the
+    dense factor.
 
     With ``"fourier"`` and ``"sin"``, the
     networks of :math:`q` alone (:math:`M`, :math:`V`, :math:`B`) start with a sinusoidal
@@ -270,7 +273,7 @@ def _learned_mass(qnet, nq, hidden, activation, q_kw, base_mask, parents) -> Mas
             harmonics=FOURIER_HARMONICS,
             invariant=invariant,
             parents=parents if qnet == "tree" else None,
-            readout_scale=GRAM_SMALL_READOUT if qnet == "gram_small" else 1.0,
+            readout_scale=1.0 if qnet == "gram" else GRAM_SMALL_READOUT,
         )
     return CholeskyMassMatrixNet(
         nq, hidden, activation, diag_init=10.0, invariant=invariant, **q_kw
@@ -336,15 +339,15 @@ def qnet_of(model) -> str | None:
     the joint tree) or, for a Cholesky network,
     ``"fourier"`` (integer first-layer frequencies), ``"sin"`` (a sinusoidal first layer or
     base joints left out) or ``"paper"`` (neither); ``None`` when it has no learned mass
-    matrix (a BBNN, a URDF model)."""
+    matrix (a BBNN, a URDF model, a URDF mass matrix with a learned residual)."""
     grams = [m for m in model.modules() if isinstance(m, GramMassMatrixNet)]
     if grams:
         if any(m.parents is not None for m in grams):
             return "tree"
         small = any(m.readout_scale == GRAM_SMALL_READOUT for m in grams)
         return "gram_small" if small else "gram"
-    nets = [m.net for m in model.modules() if isinstance(m, CholeskyMassMatrixNet)]
-    if not nets:
+    nets = [m.net for m in model.modules() if isinstance(m, CholeskyMassMatrixNet) and not m.psd]
+    if not nets:  # a known mass matrix, or a known one plus a learned residual
         return None
     if any(n.harmonics is not None for n in nets):
         return "fourier"
@@ -389,9 +392,9 @@ def _term(term: str, table: dict[str, Callable], choice, kind: type):
         return choice
     factory = table.get(choice) if isinstance(choice, str) else None
     if factory is None:
+        got = repr(choice) if isinstance(choice, str) else f"a {type(choice).__name__}"
         raise UnknownNameError(
-            f"unknown option {choice!r} for the {term} term; valid: {sorted(table)} or a "
-            f"{kind.__name__}"
+            f"unknown option {got} for the {term} term; valid: {sorted(table)} or a {kind.__name__}"
         )
     return factory()
 
@@ -417,7 +420,8 @@ def from_urdf(
     Each term is an option of the module docstring's table or a module of that term's
     kind (:class:`~hybridsmm.components.MassMatrix`,
     :class:`~hybridsmm.components.Potential`, :class:`~hybridsmm.components.InputMatrix`,
-    :class:`~hybridsmm.components.Dissipation`), used as given. The learned networks of
+    :class:`~hybridsmm.components.Dissipation`), used as given: the model holds that very
+    module (converted to float64 in place; one module passed to two models is shared). The learned networks of
     :math:`q` alone (``mass="learned"``, the learned :math:`V` and :math:`B` and their
     residuals) are those of :func:`smmc` with the same ``qnet``: by default a Gram mass
     matrix and sinusoidal first layers, with the mass networks leaving out the robot's base

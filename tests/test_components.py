@@ -269,6 +269,7 @@ def _gram(seed=0, **kw):
         {"periodic": (False, True, True), "radians": None},
         {"parents": (-1, 0, 1)},  # a chain: the double cart-pole's tree
         {"parents": (-1, 0, 0), "rank": 6},  # two branches on the base joint
+        {"parents": (-1, 0, 1), "periodic": (False, True, True), "radians": None},
     ],
 )
 def test_gram_net_coriolis_matches_autograd_and_euler_lagrange(kw):
@@ -281,7 +282,10 @@ def test_gram_net_coriolis_matches_autograd_and_euler_lagrange(kw):
     ref = C.coriolis_force_autograd(mass.mass_matrix, q, v, create_graph=False)
     torch.testing.assert_close(mass.coriolis_force(q, v), ref, rtol=1e-11, atol=1e-11)
     L, cv = mass.cholesky_and_coriolis(q, v)
-    torch.testing.assert_close(L @ L.transpose(-1, -2), mass.mass_matrix(q), rtol=1e-12, atol=0)
+    M = mass.mass_matrix(q)  # two branches: M's entry between them is exactly zero
+    torch.testing.assert_close(
+        L @ L.transpose(-1, -2), M, rtol=1e-12, atol=1e-15 * float(M.abs().max())
+    )
     torch.testing.assert_close(cv, ref, rtol=1e-11, atol=1e-11)
     pot = C.PotentialNet(3, (8,)).double()
     q0, v0, a = _rand(8, 3, seed=3), _rand(8, 3, seed=4), _rand(8, 3, seed=5)
@@ -461,6 +465,19 @@ def test_gram_readout_scale_scales_the_start_away_from_a0():
     # the weights are built in float32 (PyTorch's default) and scaled before .double()
     torch.testing.assert_close(factors[1] - a0, 0.1 * (factors[0] - a0), rtol=0, atol=1e-7)
     assert float((factors[0] - a0).abs().max()) > 0.1
+
+
+def test_tree_masked_network_keeps_its_function_under_a_new_normalisation():
+    """set_normalization keeps a raw-angle network's function (the radian columns and
+    biases are rescaled with the buffers); with masks, a cut connection must shift no bias:
+    M(q) is unchanged, to round-off, for the tree as for the dense factor."""
+    for parents in (None, (-1, 0, 1), (-1, 0, 0)):
+        torch.manual_seed(2)
+        mass = C.GramMassMatrixNet(3, 8, radians=(True, True, True), parents=parents).double()
+        q = _rand(16, 3, scale=4.0)
+        before = mass.mass_matrix(q).detach()
+        mass.net.set_normalization(torch.tensor([0.7, -1.3, 2.1]), torch.tensor([1.5, 0.4, 3.0]))
+        torch.testing.assert_close(mass.mass_matrix(q), before, rtol=1e-12, atol=1e-12)
 
 
 def test_gram_weights_load_only_into_the_same_kind_and_tree():

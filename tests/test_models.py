@@ -304,9 +304,11 @@ def test_from_urdf_takes_modules_and_refuses_the_wrong_kind():
     assert custom.mass is net
     torch.testing.assert_close(custom.mass_matrix(q), net(q))
     with pytest.raises(
-        hs.exceptions.UnknownNameError, match="mass term; valid: .* or a MassMatrix"
+        hs.exceptions.UnknownNameError, match="option a ZeroPotential for the mass term; valid"
     ):
         hs.from_urdf(s, mass=C.ZeroPotential(2))
+    # a residual on the URDF's M is not a learned mass matrix
+    assert hs.builders.qnet_of(hs.from_urdf(s, mass="known+residual")) is None
     with pytest.raises(hs.exceptions.InvalidValueError, match="not a CholeskyMassMatrixNet"):
         hs.from_urdf(s, mass=net, armature=[0.1, 0.1])
     with pytest.raises(hs.exceptions.UnknownNameError, match="unknown qnet 'deep'"):

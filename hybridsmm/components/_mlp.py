@@ -215,6 +215,7 @@ class MLP(nn.Module):
                 )
         self.harmonics = harmonics
         self._init_harmonics()
+        self._zero_masked()
         self.register_buffer("in_shift", torch.zeros(in_features))
         self.register_buffer("in_scale", torch.ones(in_features))
         self.register_buffer("out_scale", torch.ones(out_features))
@@ -248,6 +249,18 @@ class MLP(nn.Module):
                 )
             self.register_buffer("_last_mask", m.to(dtype), persistent=False)
             self.register_buffer("_last_bias_mask", m.any(-1).to(dtype), persistent=False)
+
+    @torch.no_grad()
+    def _zero_masked(self) -> None:
+        """Store zeros where the masks cut a connection (the passes multiply them by zero
+        anyway; stored zeros keep every reader of the raw weights, e.g. the normalisation's
+        bias correction, consistent with the network's function)."""
+        if self._first_masked:
+            self.layers[0].weight.mul_(self._first_mask)
+        if self._last_masked:
+            self.layers[-1].weight.mul_(self._last_mask)
+            if self.layers[-1].bias is not None:
+                self.layers[-1].bias.mul_(self._last_bias_mask)
 
     def _weight(self, i: int) -> torch.Tensor:
         """Layer ``i``'s weight as the network uses it (masked where a mask is set)."""
@@ -344,9 +357,10 @@ class MLP(nn.Module):
         if not any(self.radians):
             return
         first = self.layers[0]
+        used = self._weight(0)  # masked weights: a cut connection shifts no bias
         for i, col in self._radian_columns():
             w = first.weight[:, col]
-            w_raw = w / old_scale[i].to(w.dtype)  # the weight per unit of the raw input
+            w_raw = used[:, col] / old_scale[i].to(w.dtype)  # per unit of the raw input
             if first.bias is not None:
                 first.bias.add_(w_raw * (self.in_shift[i] - old_shift[i]).to(w.dtype))
             w.copy_(w_raw * self.in_scale[i].to(w.dtype))

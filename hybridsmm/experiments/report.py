@@ -238,10 +238,11 @@ def _bbnn_of(label: str) -> str:
 #: one colour per model kind in every panel (periodic variants dashed, other SMM-C
 #: configuration networks dotted, same colour)
 _MODEL_COLORS = {"bbnn": "C0", "smmc": "C1", "smm": "C2", "prior": "C3", "true": "C7"}
-#: line styles of SMM-C cells with non-default configuration networks in Fig. 2 (drawn
-#: faded, without their band): the paper's dotted, the earlier ``"sin"`` dash-dotted and
-#: ``"fourier"`` dashed (circles, where the periodic cells have squares)
-_OTHER_QNET_LINES = {"paper": ":", "sin": ":", "fourier": "-.", "gram": "--"}
+#: marker and line of SMM-C cells with non-default configuration networks in Fig. 2 (drawn
+#: faded, without their band; periodic cells keep the marker, dashed): the previous default
+#: ``"gram"`` diamonds dashed, ``"fourier"`` triangles dash-dotted, ``"sin"`` triangles
+#: dotted, the paper's crosses dotted (the default's are circles, periodic squares)
+_OTHER_QNET_STYLES = {"gram": "d--", "fourier": "v-.", "sin": "^:", "paper": "x:"}
 
 
 def plot_fig2(
@@ -284,10 +285,11 @@ def plot_fig2(
             hi = np.array([by_n[n].hi for n in ns])
             color = _MODEL_COLORS.get(_kind_of(model), None)
             style = "s--" if "+periodic" in model else "o-"
-            other = re.search(r"\[qnet=(\w+)\]", model)  # an SMM-C's earlier networks: faded
+            other = re.search(r"\[qnet=(\w+)\]", model)  # an SMM-C's other networks: faded
             alpha = 0.55 if other else 1.0
-            if other:
-                style = style[0] + _OTHER_QNET_LINES.get(other.group(1), ":")
+            if other:  # marker and line per qnet; periodic inputs keep the dashes
+                style = _OTHER_QNET_STYLES.get(other.group(1), "x:")
+                style = style[0] + "--" if "+periodic" in model else style
             (line,) = ax.plot(ns, med, style, color=color, label=model, alpha=alpha)
             ax.errorbar(ns, med, yerr=[med - lo, hi - med], fmt="none", ecolor=line.get_color(),
                         capsize=3, alpha=0.7 * alpha)  # fmt: skip

@@ -8,7 +8,10 @@ dt = 0.01 s, one RK4 step of the URDF's dynamics), 2000 epochs, patience 500.
 MODEL: ``bbnn``, ``gram``, ``fourier``, ``tree`` (the SMM-C's ``qnet``), ``gram+wide`` (the
 Gram mass network with 128 harmonics instead of 32), ``gram+urdfM`` (the URDF's mass matrix,
 the rest learned), ``gram+small``, ``tree+small`` (the Gram read-out's weights started at a
-tenth of PyTorch's initialisation; ``gram+small`` is ``qnet="gram_small"``'s network). Test set: 8192 transitions of another seed. Appends to ``unseen.jsonl``.
+tenth of PyTorch's initialisation; ``gram+small`` is ``qnet="gram_small"``'s network). The
+``tree`` and ``tree+small`` lines of ``unseen.jsonl`` were run when ``qnet="tree"`` started
+its read-out at PyTorch's initialisation; it starts at a tenth since, so ``tree+small``'s
+line is today's ``tree`` (and ``tree+small`` now starts at a hundredth). Test set: 8192 transitions of another seed. Appends to ``unseen.jsonl``.
 """
 
 import json
