@@ -143,10 +143,9 @@ def smmc(
     :data:`GRAM_SMALL_READOUT` times PyTorch's initialisation: with PyTorch's, the sinusoids
     add about :math:`n_q` times the identity to :math:`A^\\top A` at the start, so that
     :math:`M` starts dominated by random structure; with a tenth, a few per cent. In the
-    screens it lowered the SMM-C's test error in 12 of 13 cells, 1.1–4.7× (N = 256 on the
-    four paper systems, three seeds on the acrobot and double cart-pole, and N = 1024), and
-    matched it in the 13th (double cart-pole, N = 2048: 6.35e-5 against 6.28e-5;
-    ``docs/results/fig2_archive/tree_and_readout_trial``).
+    Fig. 2 study it lowered the SMM-C's test error in 40 of 47 cells paired with
+    ``"gram"``'s (up to 4.6×, most where the data are few) and raised it in 7, by 2–12 %
+    (``docs/results/fig2_archive/tree_and_readout_trial``).
 
     ``"tree"`` is ``"gram_small"`` with the factor shaped by the kinematic tree (``parents``,
     which :func:`build_model` passes): one block of rows and ``hidden[0]`` sinusoids per

@@ -475,7 +475,8 @@ RESULTS = DOCS / "results" / "examples"
 
 def test_furuta_prior_results_show_what_the_page_claims():
     """The committed full-size run of ``examples/furuta_prior.py`` orders the models as its
-    gallery page says ((c) < (b) < (a) at every size) and recovers the link masses."""
+    gallery page says ((c) < (b) < (d) < (a) at N = 256, (c) < (d) < (b) < (a) at 1024) and
+    recovers the link masses."""
     import json
 
     saved = json.loads((RESULTS / "furuta_prior" / "results.json").read_text())
@@ -483,8 +484,8 @@ def test_furuta_prior_results_show_what_the_page_claims():
     by = {(r["n"], r["model"]): r for r in saved["rows"]}
     for n in (256, 1024):
         mse = {k: by[n, k]["test_mse"] for k in "abcd"}
-        assert mse["c"] < mse["b"] < mse["a"], (n, mse)
-        assert mse["d"] < mse["b"], (n, mse)
+        order = "cbda" if n == 256 else "cdba"
+        assert sorted("abcd", key=mse.get) == list(order), (n, mse)
         assert all(abs(m - 1.0) < 0.05 for m in by[n, "d"]["masses"]), by[n, "d"]["masses"]
 
 
