@@ -49,7 +49,6 @@ from __future__ import annotations
 import argparse
 import math
 import time
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import matplotlib
@@ -69,6 +68,7 @@ from hybridsmm.data import TransitionDataset, train_val_split  # noqa: E402
 from hybridsmm.experiments.artifacts import save_result  # noqa: E402
 from hybridsmm.identification import write_identified_urdf  # noqa: E402
 from hybridsmm.training import Trainer, TrainingConfig  # noqa: E402
+from hybridsmm.urdf_tools import lock_joints, movable_joints, write_urdf_parameters  # noqa: E402
 
 DT = 0.01
 GEAR = np.array([100.0, 100.0, 100.0, 100.0, 50.0, 50.0, 50.0])
@@ -78,32 +78,19 @@ VISCOUS = np.array([2.0, 2.0, 1.5, 1.5, 0.5, 0.5, 0.5])  # [N·m·s/rad]
 COULOMB = np.array([1.0, 1.0, 0.8, 0.8, 0.3, 0.3, 0.3])  # [N·m]
 Q_NOMINAL = np.array([0.0, -0.3, 0.0, -1.8, 0.0, 1.6, 0.8])
 KP, KD = 100.0, 20.0
+FINGERS = ["panda_finger_joint1", "panda_finger_joint2"]  # locked shut (0 m)
 
 
 def arm_urdfs(out: Path) -> tuple[Path, Path]:
-    """The Panda with its fingers fixed (the user's URDF) and the same with the true
+    """The Panda with its fingers locked shut (the user's URDF) and the same with the true
     friction in ``<dynamics>`` (only the plant knows it)."""
     src = hs.systems.example_robot_urdf("panda_description/urdf/panda.urdf")
-    tree = ET.parse(src)
-    for j in tree.getroot().iter("joint"):
-        if "finger" in j.get("name"):
-            j.set("type", "fixed")
-            for tag in ("limit", "mimic", "axis"):
-                for el in j.findall(tag):
-                    j.remove(el)
-    user = out / "panda_arm.urdf"
-    tree.write(user, xml_declaration=True, encoding="utf-8")
-    k = 0
-    for j in tree.getroot().iter("joint"):
-        if j.get("type") == "revolute":
-            for el in j.findall("dynamics"):
-                j.remove(el)
-            ET.SubElement(
-                j, "dynamics", damping=str(float(VISCOUS[k])), friction=str(float(COULOMB[k]))
-            )
-            k += 1
-    truth = out / "panda_arm_true.urdf"
-    tree.write(truth, xml_declaration=True, encoding="utf-8")
+    user = lock_joints(src, out / "panda_arm.urdf", FINGERS, overwrite=True)
+    joints = movable_joints(user)
+    friction = {n: (float(VISCOUS[k]), float(COULOMB[k])) for k, n in enumerate(joints)}
+    truth = write_urdf_parameters(
+        user, out / "panda_arm_true.urdf", dynamics=friction, overwrite=True
+    )
     return user, truth
 
 

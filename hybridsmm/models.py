@@ -203,6 +203,13 @@ class DynamicsModel(nn.Module, ABC):
         """Parameters with ``requires_grad`` (what a trainer fits)."""
         return [p for p in self.parameters() if p.requires_grad]
 
+    def n_parameters(self) -> int:
+        """Number of free learnable scalars: the entries of :meth:`learnable_parameters`
+        less those a network's connectivity masks hold at zero (``MLP.n_cut``, e.g. the
+        cut connections of ``qnet="tree"``)."""
+        n = sum(p.numel() for p in self.learnable_parameters())
+        return n - sum(int(getattr(m, "n_cut", 0)) for m in self.modules())
+
 
 class StructuredMechanicalModel(DynamicsModel):
     r"""Structured mechanical model composed from components.

@@ -7,6 +7,8 @@
   (``<mechanicalReduction>``) from ``<transmission>`` elements, :func:`read_actuated_joints`
   just the joints (yourdfpy 0.0.60 does not parse transmissions, so the XML is read directly).
 * :func:`perturb_urdf` writes a copy with scaled link masses/inertias (a wrong prior).
+* :func:`lock_joints` writes a copy with some joints made fixed at given positions (a
+  gripper bolted shut, a joint a study leaves out).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
@@ -31,6 +34,7 @@ __all__ = [
     "read_actuated_joints",
     "movable_joints",
     "perturb_urdf",
+    "lock_joints",
     "write_urdf_parameters",
 ]
 
@@ -230,7 +234,7 @@ def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourd
                 f"joint {j.name!r} in {path} mimics joint {j.mimic.joint!r}; hybridsmm does "
                 "not model mimic constraints. Pass allow=('mimic',) (validate_urdf) or "
                 "allow=['mimic'] (systems.load) to treat it as an independent coordinate, "
-                "or make it fixed"
+                "or make it fixed (urdf_tools.lock_joints writes a copy with it locked)"
             )
     if sum(mass.values()) <= 0:
         raise URDFError(f"URDF {path} has no link with mass; add <inertial> elements")
@@ -354,17 +358,7 @@ def perturb_urdf(
     else:
         factors = {n: float(scale) for n, el in links.items() if el.find("inertial") is not None}
     for name, f in factors.items():
-        if not f > 0:
-            raise URDFError(f"scale for link {name!r} must be positive, got {f}")
-        inertial = links[name].find("inertial")
-        if inertial is None:
-            continue
-        mass = inertial.find("mass")
-        mass.set("value", repr(float(mass.get("value")) * f))
-        inertia = inertial.find("inertia")
-        for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-            if inertia is not None and inertia.get(key) is not None:
-                inertia.set(key, repr(float(inertia.get(key)) * f))
+        _scale_link(links[name], f)
     with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError) as fh:
         tree.write(fh, xml_declaration=True, encoding="utf-8")
     _log.info("wrote %s with link scales %s", out_path, factors)
@@ -448,19 +442,211 @@ def write_urdf_parameters(
         links = {link.get("name"): link for link in root.iter("link")}
         _check_names(list(link_scales), list(links), "link")
         for name, f in link_scales.items():
-            inertial = links[name].find("inertial")
-            if inertial is None:
-                continue
-            mass = inertial.find("mass")
-            mass.set("value", repr(float(mass.get("value")) * float(f)))
-            inertia = inertial.find("inertia")
-            for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-                if inertia is not None and inertia.get(key) is not None:
-                    inertia.set(key, repr(float(inertia.get(key)) * float(f)))
-    with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError) as fh:
-        tree.write(fh, xml_declaration=True, encoding="utf-8")
-    validate_urdf(out_path)
+            _scale_link(links[name], f)
+    _write_checked(tree, out_path, overwrite)
     return out_path
+
+
+def _scale_link(link: ET.Element, factor: float) -> None:
+    """Scale a ``<link>``'s mass and rotational inertia by ``factor`` in place (the body
+    stays physical, its centre of mass in place); a link without ``<inertial>`` is left."""
+    factor = float(factor)
+    if not (factor > 0 and math.isfinite(factor)):
+        raise URDFError(
+            f"scale for link {link.get('name')!r} must be a positive finite number, got {factor}"
+        )
+    inertial = link.find("inertial")
+    if inertial is None:
+        return
+    mass = inertial.find("mass")
+    mass.set("value", repr(float(mass.get("value")) * factor))
+    inertia = inertial.find("inertia")
+    for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+        if inertia is not None and inertia.get(key) is not None:
+            inertia.set(key, repr(float(inertia.get(key)) * factor))
+
+
+def _rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
+    """URDF's fixed-axis roll-pitch-yaw: :math:`R = R_z(y) R_y(p) R_x(r)`."""
+    r, p, y = (float(a) for a in rpy)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _matrix_rpy(R: np.ndarray) -> tuple[float, float, float]:
+    """Inverse of :func:`_rpy_matrix`, pitch in :math:`[-\\pi/2, \\pi/2]`; at the
+    singularity :math:`\\cos p = 0` the roll is set to 0 and the yaw carries the rest."""
+    cp = math.hypot(R[0, 0], R[1, 0])
+    p = math.atan2(-R[2, 0], cp)
+    if cp > 1e-9:
+        return math.atan2(R[2, 1], R[2, 2]), p, math.atan2(R[1, 0], R[0, 0])
+    # R = R_z(y) R_y(±pi/2) R_x(r) depends on y - r (p = +pi/2) or y + r (p = -pi/2) only
+    return 0.0, p, math.atan2(-R[0, 1], R[1, 1])
+
+
+def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation by ``angle`` about the unit vector ``axis`` (Rodrigues)."""
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+
+
+def _place_origin(origin: ET.Element, kind: str, axis, value: float) -> None:
+    """Rewrite a joint's ``<origin>`` as the placement of its child at position ``value``."""
+    axis = np.asarray(axis if axis is not None else (1.0, 0.0, 0.0), dtype=float)
+    axis = axis / np.linalg.norm(axis)
+    xyz = np.array([float(v) for v in (origin.get("xyz") or "0 0 0").split()])
+    R = _rpy_matrix([float(v) for v in (origin.get("rpy") or "0 0 0").split()])
+    if kind == "prismatic":
+        xyz = xyz + R @ axis * value
+    else:
+        R = R @ _axis_rotation(axis, value)
+    origin.set("xyz", " ".join(repr(float(v)) for v in xyz))
+    origin.set("rpy", " ".join(repr(float(v)) for v in _matrix_rpy(R)))
+
+
+def lock_joints(
+    path: str | os.PathLike,
+    out_path: str | os.PathLike,
+    joints: Sequence[str] | Mapping[str, float],
+    *,
+    allow: Collection[str] = (),
+    overwrite: bool = False,
+) -> Path:
+    r"""Write a copy of a URDF with some movable joints made fixed at given positions.
+
+    A joint at position :math:`\theta` places its child at :math:`T_o \, T_a(\theta)`
+    (:math:`T_o` its ``<origin>``, :math:`T_a` the motion along/about its unit axis
+    :math:`a`); the copy's fixed joint has that placement as its origin: for a revolute or
+    continuous joint :math:`R_o' = R_o \, \mathrm{Rot}(a, \theta)`, for a prismatic one
+    :math:`p_o' = p_o + R_o a\, \theta`. The locked joint's ``<axis>``, ``<limit>``,
+    ``<dynamics>``, ``<mimic>``, ``<calibration>``, ``<safety_controller>`` and any
+    ``<transmission>`` naming it are removed; the rest of the file is kept. The dynamics of
+    the copy are those of the original with the joints held, as Pinocchio's
+    ``buildReducedModel`` computes them.
+
+    A joint that ``<mimic>``\ s a locked joint is locked too, at
+    ``multiplier * theta + offset`` (the Panda's second finger follows the first).
+
+    Args:
+        path: source URDF (checked by :func:`validate_urdf`, mimic joints allowed).
+        out_path: where to write (through the one atomic writer).
+        joints: joint names (locked at 0: metres or radians), or ``{name: position}``.
+        allow: checks of :func:`validate_urdf` to waive for the source and the copy (the
+            mimic check is always waived for the source, and for the copy while a mimic
+            joint is left free).
+        overwrite: allow replacing an existing ``out_path``.
+
+    Returns:
+        ``out_path``.
+
+    Raises:
+        UnknownNameError: a name that is not a movable joint of the file.
+        URDFError: ``out_path`` exists without ``overwrite``; a position that is not finite
+            or outside the joint's ``<limit>``; two positions that contradict a mimic
+            relation; no movable joint would be left; the copy fails :func:`validate_urdf`
+            (waiving the mimic check only if the source needed it).
+    """
+    out_path = Path(out_path)
+    if out_path.exists() and not overwrite:  # refuse before any work (checked again on write)
+        raise URDFError(f"{out_path} exists; pass overwrite=True to replace it")
+    if isinstance(joints, str):
+        raise URDFError(f"joints must be a list of names or a mapping, got the string {joints!r}")
+    urdf = validate_urdf(path, allow={"mimic", *allow})
+    positions = dict(joints) if isinstance(joints, Mapping) else {n: 0.0 for n in joints}
+    specs = {j.name: j for j in urdf.robot.joints if j.type in _MOVABLE}
+    _check_names(list(positions), list(specs), "movable joint")
+    for name, value in list(positions.items()):
+        value = float(value)
+        if not math.isfinite(value):
+            raise URDFError(f"position of joint {name!r} must be finite, got {value}")
+        positions[name] = value
+    followers = [j for j in specs.values() if j.mimic is not None and j.mimic.joint in positions]
+    for j in followers:
+        mult = 1.0 if j.mimic.multiplier is None else float(j.mimic.multiplier)
+        off = 0.0 if j.mimic.offset is None else float(j.mimic.offset)
+        implied = mult * positions[j.mimic.joint] + off
+        if j.name in positions and abs(positions[j.name] - implied) > 1e-12 * (1 + abs(implied)):
+            raise URDFError(
+                f"joint {j.name!r} mimics {j.mimic.joint!r} (position = {mult} * "
+                f"{j.mimic.joint} + {off}): locking {j.mimic.joint!r} at "
+                f"{positions[j.mimic.joint]} puts it at {implied}, not {positions[j.name]}"
+            )
+        if j.name not in positions:
+            _log.info(
+                "locking %r at %s: it mimics the locked joint %r", j.name, implied, j.mimic.joint
+            )
+        positions[j.name] = implied
+    for name, value in positions.items():
+        lim = specs[name].limit
+        if specs[name].type != "continuous" and lim is not None:
+            lo, hi = lim.lower, lim.upper
+            if (lo is not None and value < lo) or (hi is not None and value > hi):
+                raise URDFError(
+                    f"joint {name!r} cannot be locked at {value}: its <limit> is [{lo}, {hi}]"
+                )
+    if len(positions) == len(specs):
+        raise URDFError(
+            f"locking {sorted(positions)} would leave {path} with no movable joint; "
+            "keep at least one"
+        )
+    tree = ET.parse(os.fspath(path))
+    root = tree.getroot()
+    for el in root.iter("joint"):
+        name = el.get("name")
+        if name not in positions or el.get("type") not in _MOVABLE:
+            continue
+        spec, value = specs[name], positions[name]
+        origin = el.find("origin")
+        if value == 0.0:  # the placement is the origin's: keep its text as written
+            origin = None
+        elif origin is None:
+            origin = ET.SubElement(el, "origin")
+        if origin is not None:
+            _place_origin(origin, el.get("type"), spec.axis, value)
+        el.set("type", "fixed")
+        for tag in ("axis", "limit", "dynamics", "mimic", "calibration", "safety_controller"):
+            for child in el.findall(tag):
+                el.remove(child)
+    for tr in list(root.iter("transmission")):
+        if any((j.get("name") or (j.text or "").strip()) in positions for j in tr.findall("joint")):
+            root.remove(tr)
+            _log.info("removed transmission %r: its joint is locked", tr.get("name"))
+    mimic_left = any(j.mimic is not None and j.name not in positions for j in specs.values())
+    _write_checked(tree, out_path, overwrite, allow={*allow, "mimic"} if mimic_left else allow)
+    _log.info("wrote %s with joints locked at %s", out_path, positions)
+    return out_path
+
+
+def _write_checked(
+    tree: ET.ElementTree, out_path: Path, overwrite: bool, allow: Collection[str] = ()
+) -> None:
+    """Check the edited tree with :func:`validate_urdf` (from a scratch file), then write
+    it through the one atomic writer: an edit that gives an invalid robot writes nothing."""
+    with tempfile.TemporaryDirectory() as tmp:
+        scratch = Path(tmp) / out_path.name
+        tree.write(scratch, xml_declaration=True, encoding="utf-8")
+        try:
+            validate_urdf(scratch, allow=allow)
+        except URDFError as err:
+            raise URDFError(
+                f"the edit would make {out_path} invalid, nothing written: {err}"
+            ) from err
+        data = scratch.read_bytes()
+    with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError, mode="wb") as fh:
+        fh.write(data)
 
 
 def _check_names(names: Sequence[str], valid: Sequence[str], what: str) -> None:

@@ -292,6 +292,8 @@ def cases() -> list[Case]:
     add(Case("solo12 (floating base)", lambda: systems.load(str(systems.example_robot_urdf("solo_description/robots/solo12.urdf"))), "floating_base"))  # fmt: skip
     add(Case("kinova (transmissions on fixed joints)", lambda: systems.load(str(systems.example_robot_urdf("kinova_description/robots/kinova.urdf"))), "actuated="))  # fmt: skip
     add(Case("perturb_urdf scale 0", lambda: urdf_tools.perturb_urdf(systems.urdf_path("acrobot"), _tmp() / "p.urdf", 0.0), "0.0"))  # fmt: skip
+    add(Case("lock_joints fixed joint", lambda: urdf_tools.lock_joints(systems.example_robot_urdf("panda_description/urdf/panda.urdf"), _tmp() / "l.urdf", ["panda_hand_joint"]), "panda_hand_joint"))  # fmt: skip
+    add(Case("lock_joints beyond limit", lambda: urdf_tools.lock_joints(systems.urdf_path("cartpole"), _tmp() / "l2.urdf", {"cart_slider": 2000.0}), "2000.0"))  # fmt: skip
     add(Case("perturb_urdf unknown link", lambda: urdf_tools.perturb_urdf(systems.urdf_path("acrobot"), _tmp() / "p2.urdf", {"nolink": 2.0}), "nolink"))  # fmt: skip
 
     # --- SQP options (the hang of issue 14 was a penalty growth <= 1 in the old ℓ1-merit

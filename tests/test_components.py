@@ -516,6 +516,13 @@ def test_mlp_masks_cut_connections_exactly_and_check_shapes():
     assert bool((g[:, 1] == 0).all()) and bool((g[:, [0, 2]] != 0).all())
     xx = x[:2].clone().requires_grad_(True)
     assert torch.autograd.gradcheck(net, (xx,))
+    # cut entries: the first layer's columns are (x0, x2, cos x1, sin x1), so its rows
+    # cut 3, 1, 3, 0 of them; the last layer 9 weights and the bias of output 2
+    assert net.n_cut == 7 + 9 + 1
+    assert net.n_cut == int((net.layers[0].weight == 0).sum() + (net.layers[-1].weight == 0).sum()
+                            + (net.layers[-1].bias == 0).sum())  # fmt: skip
+    net.layers[0].weight.requires_grad_(False)  # frozen: its cuts are not parameters anyway
+    assert net.n_cut == 10
     with pytest.raises(ShapeError, match=r"first_mask has shape \(4, 2\)"):
         C.MLP(3, 3, (4,), first_mask=torch.ones(4, 2, dtype=torch.bool))
     with pytest.raises(ShapeError, match=r"last_mask has shape \(3, 5\)"):

@@ -410,6 +410,8 @@ _WRITTEN = {
     "fig2.png",
     "mine.toml",
     "furuta_wrong.urdf",
+    "panda_arm.urdf",
+    "pole.urdf",
     "out.json",
     "swingup.json",
     "swingup.png",

@@ -255,7 +255,7 @@ def test_perturb_urdf_refuses_to_overwrite(tmp_path):
         E.UnknownNameError, match=r"links \['arm'\] not in .*links: \['base', 'bob'\]"
     ):
         perturb_urdf(src, tmp_path / "o2.urdf", scale={"arm": 2.0})
-    with pytest.raises(E.URDFError, match="must be positive"):
+    with pytest.raises(E.URDFError, match="must be a positive finite number, got -1.0"):
         perturb_urdf(src, tmp_path / "o3.urdf", scale=-1.0)
 
 

@@ -282,6 +282,16 @@ def test_tree_qnet_follows_each_robots_joint_tree():
         assert hs.builders.qnet_of(model) == "tree" and model.mass.parents == parents
         q = _rand(4, s.nq)
         assert bool((torch.linalg.eigvalsh(model.mass_matrix(q)) > 0).all())
+        # its free parameters: all but the mass network's cut (stored-zero) entries
+        total = sum(p.numel() for p in model.learnable_parameters())
+        mlp = model.mass.net  # (its first layer may hold zero frequencies: count the masks)
+        cut = [(mlp.layers[0].weight, mlp._first_mask), (mlp.layers[-1].weight, mlp._last_mask),
+               (mlp.layers[-1].bias, mlp._last_bias_mask)]  # fmt: skip
+        assert all(bool((w[m == 0] == 0).all()) for w, m in cut)
+        n_cut = sum(int((m == 0).sum()) for _, m in cut)
+        assert mlp.n_cut == n_cut > 0 and model.n_parameters() == total - n_cut
+        dense = hs.build_model("smmc", s, qnet="gram_small")
+        assert dense.n_parameters() == sum(p.numel() for p in dense.learnable_parameters())
     with pytest.raises(hs.exceptions.InvalidValueError, match="pass parents"):
         hs.builders.smmc(2, 1, qnet="tree")
 

@@ -250,6 +250,20 @@ class MLP(nn.Module):
             self.register_buffer("_last_mask", m.to(dtype), persistent=False)
             self.register_buffer("_last_bias_mask", m.any(-1).to(dtype), persistent=False)
 
+    @property
+    def n_cut(self) -> int:
+        """Number of learnable weight and bias entries the connectivity masks hold at zero
+        (stored, but not free parameters); 0 without masks."""
+        n = 0
+        first, last = self.layers[0], self.layers[-1]
+        if self._first_masked and first.weight.requires_grad:
+            n += int((self._first_mask == 0).sum())
+        if self._last_masked and last.weight.requires_grad:
+            n += int((self._last_mask == 0).sum())
+        if self._last_masked and last.bias is not None and last.bias.requires_grad:
+            n += int((self._last_bias_mask == 0).sum())
+        return n
+
     @torch.no_grad()
     def _zero_masked(self) -> None:
         """Store zeros where the masks cut a connection (the passes multiply them by zero

@@ -259,7 +259,7 @@ def _report(job: dict, res, keep_history: bool, model_out, batch: int = 1) -> di
         "final_train_loss": res.final_train_loss,
         "epochs_run": res.epochs_run,
         "stopped_early": res.stopped_early,
-        "n_parameters": sum(p.numel() for p in net.learnable_parameters()),
+        "n_parameters": net.n_parameters(),
         "batched_with": int(batch),
     }
     if keep_history:

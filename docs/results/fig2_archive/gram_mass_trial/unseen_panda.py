@@ -16,8 +16,8 @@ line is today's ``tree`` (and ``tree+small`` now starts at a hundredth). Test se
 
 import json
 import sys
+import tempfile
 import time
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import torch
@@ -26,22 +26,16 @@ import hybridsmm as hs
 from hybridsmm.data import TransitionDataset, train_val_split
 from hybridsmm.metrics import test_mse
 from hybridsmm.training import Trainer, TrainingConfig
+from hybridsmm.urdf_tools import lock_joints
 
 torch.set_num_threads(1)
 kind, n, seed = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 DT = 0.01
 Q0 = torch.tensor([0.0, -0.3, 0.0, -1.8, 0.0, 1.6, 0.8], dtype=torch.float64)
 out = Path(__file__).parent
-urdf = Path("/tmp") / "panda_arm.urdf"  # the edited URDF is written outside the repository
+urdf = Path(tempfile.mkdtemp()) / "panda_arm.urdf"  # the edited URDF, outside the repository
 src = hs.systems.example_robot_urdf("panda_description/urdf/panda.urdf")
-tree = ET.parse(src)
-for j in tree.getroot().iter("joint"):
-    if "finger" in j.get("name"):
-        j.set("type", "fixed")
-        for tag in ("limit", "mimic", "axis"):
-            for el in j.findall(tag):
-                j.remove(el)
-tree.write(urdf, xml_declaration=True, encoding="utf-8")
+lock_joints(src, urdf, ["panda_finger_joint1", "panda_finger_joint2"])  # 7 joints
 system = hs.systems.from_urdf(urdf, name="panda_arm")
 plant = system.true_model
 

@@ -12,28 +12,23 @@ the pose (|q̇| < 2 rad/s). Appends to ``panda_supervised.jsonl``.
 
 import json
 import sys
+import tempfile
 import time
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import torch
 
 import hybridsmm as hs
 from hybridsmm.components import GramMassMatrixNet
+from hybridsmm.urdf_tools import lock_joints
 
 torch.set_num_threads(1)
 kind, width, scale = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
 N, STEPS = 1024, 4000
 Q0 = torch.tensor([0.0, -0.3, 0.0, -1.8, 0.0, 1.6, 0.8], dtype=torch.float64)
-urdf = Path("/tmp") / "panda_arm.urdf"  # the edited URDF is written outside the repository
-tree = ET.parse(hs.systems.example_robot_urdf("panda_description/urdf/panda.urdf"))
-for j in tree.getroot().iter("joint"):
-    if "finger" in j.get("name"):  # fingers fixed: seven revolute joints
-        j.set("type", "fixed")
-        for tag in ("limit", "mimic", "axis"):
-            for el in j.findall(tag):
-                j.remove(el)
-tree.write(urdf, xml_declaration=True, encoding="utf-8")
+urdf = Path(tempfile.mkdtemp()) / "panda_arm.urdf"  # the edited URDF, outside the repository
+src = hs.systems.example_robot_urdf("panda_description/urdf/panda.urdf")
+lock_joints(src, urdf, ["panda_finger_joint1", "panda_finger_joint2"])  # 7 joints
 system = hs.systems.from_urdf(urdf, name="panda_arm")
 true, nq = system.true_model, system.nq
 g = torch.Generator().manual_seed(0)
