@@ -1,7 +1,7 @@
 """Time per training epoch: SMM-C against BBNN on the same transitions, in one run.
 
-Both models use the library defaults at the paper's widths (SMM-C, ``qnet="gram"``: the mass
-matrix a Gram matrix of one layer of 32 harmonics, V and B ``(32, 32, 32)`` tanh networks
+Both models use the library defaults at the paper's widths (SMM-C, ``qnet="gram_small"``:
+the mass matrix a Gram matrix of one layer of 32 harmonics, V and B ``(32, 32, 32)`` tanh networks
 with a sinusoidal first layer, F̃ a ``(32, 32, 32)`` tanh network; BBNN: ``(128, 128, 128)``), the paper's trainer settings (AdamW, batch 256, RK4 at dt = 0.05,
 float64) and the same 8192 transitions. The authors' code measured SMM-C at 6-8x the
 BBNN's forward+backward time; hybridsmm aims at 1.5x or less.

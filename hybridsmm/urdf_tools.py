@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import re
 import tempfile
 import xml.etree.ElementTree as ET
 from collections.abc import Collection, Mapping, Sequence
@@ -139,7 +140,7 @@ def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourd
         URDFError: naming the link or joint, the offending value and the remedy.
         UnknownNameError: an unknown name in ``allow``.
     """
-    allow = set(allow)
+    allow = set(_as_names(allow))
     if allow - set(WAIVABLE):
         raise UnknownNameError(
             f"cannot waive {sorted(allow - set(WAIVABLE))}; waivable checks: {list(WAIVABLE)}"
@@ -203,7 +204,14 @@ def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourd
             f"URDF {path} has no movable joint (revolute, continuous, prismatic); there is "
             "nothing to simulate"
         )
+    raw = {el.get("name"): el for el in _parse(path).getroot().findall("joint")}
     for j in movable:
+        el = raw[j.name].find("axis")
+        if el is not None and el.get("xyz") is None:
+            raise URDFError(
+                f"joint {j.name!r} in {path} has an <axis> without xyz, which readers take "
+                'differently (yourdfpy as x, Pinocchio as zero); write it, e.g. <axis xyz="1 0 0"/>'
+            )
         axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
         if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-12:
             raise URDFError(
@@ -275,7 +283,7 @@ def read_transmissions(path: str | os.PathLike) -> list[tuple[str, float]] | Non
     """
     path = os.fspath(path)
     _load(path)
-    root = ET.parse(path).getroot()
+    root = _parse(path).getroot()
     out: list[tuple[str, float]] = []
     for tr in root.iter("transmission"):
         el = tr.find("actuator/mechanicalReduction")
@@ -345,10 +353,9 @@ def perturb_urdf(
         URDFError: unknown link names, non-positive factors, or ``out_path`` exists.
     """
     out_path = Path(out_path)
-    if out_path.exists() and not overwrite:  # refuse before any work (checked again on write)
-        raise URDFError(f"{out_path} exists; pass overwrite=True to replace it")
+    _check_out_path(out_path, overwrite)
     validate_urdf(path)
-    tree = ET.parse(os.fspath(path))
+    tree = _parse(path)
     links = {link.get("name"): link for link in tree.getroot().iter("link")}
     if isinstance(scale, Mapping):
         unknown = [n for n in scale if n not in links]
@@ -359,8 +366,7 @@ def perturb_urdf(
         factors = {n: float(scale) for n, el in links.items() if el.find("inertial") is not None}
     for name, f in factors.items():
         _scale_link(links[name], f)
-    with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError) as fh:
-        tree.write(fh, xml_declaration=True, encoding="utf-8")
+    _write_checked(tree, out_path, overwrite)
     _log.info("wrote %s with link scales %s", out_path, factors)
     return out_path
 
@@ -392,10 +398,9 @@ def write_urdf_parameters(
         UnknownNameError: a joint or link the file does not have.
     """
     out_path = Path(out_path)
-    if out_path.exists() and not overwrite:
-        raise URDFError(f"{out_path} exists; pass overwrite=True to replace it")
+    _check_out_path(out_path, overwrite)
     validate_urdf(path)
-    tree = ET.parse(os.fspath(path))
+    tree = _parse(path)
     root = tree.getroot()
     joints = {j.get("name"): j for j in root.iter("joint") if j.get("type") in _MOVABLE}
     for what in (gear, dynamics, armature):
@@ -487,14 +492,16 @@ def _rpy_matrix(rpy: Sequence[float]) -> np.ndarray:
 
 
 def _matrix_rpy(R: np.ndarray) -> tuple[float, float, float]:
-    """Inverse of :func:`_rpy_matrix`, pitch in :math:`[-\\pi/2, \\pi/2]`; at the
-    singularity :math:`\\cos p = 0` the roll is set to 0 and the yaw carries the rest."""
-    cp = math.hypot(R[0, 0], R[1, 0])
-    p = math.atan2(-R[2, 0], cp)
-    if cp > 1e-9:
-        return math.atan2(R[2, 1], R[2, 2]), p, math.atan2(R[1, 0], R[0, 0])
-    # R = R_z(y) R_y(±pi/2) R_x(r) depends on y - r (p = +pi/2) or y + r (p = -pi/2) only
-    return 0.0, p, math.atan2(-R[0, 1], R[1, 1])
+    """Inverse of :func:`_rpy_matrix`, pitch in :math:`[-\\pi/2, \\pi/2]`.
+
+    Pitch and yaw come from the first column; the roll from what remains,
+    :math:`R_x(r) = R_y(p)^T R_z(y)^T R`, so the angles reproduce ``R`` to round-off also
+    near :math:`\\cos p = 0`, where roll and yaw are not separable (there the yaw is
+    whatever the first column's round-off gives, and the roll makes up for it)."""
+    p = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+    y = math.atan2(R[1, 0], R[0, 0])
+    rest = _rpy_matrix((0.0, p, y)).T @ R
+    return math.atan2(rest[2, 1], rest[1, 1]), p, y
 
 
 def _axis_rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -531,103 +538,206 @@ def lock_joints(
     (:math:`T_o` its ``<origin>``, :math:`T_a` the motion along/about its unit axis
     :math:`a`); the copy's fixed joint has that placement as its origin: for a revolute or
     continuous joint :math:`R_o' = R_o \, \mathrm{Rot}(a, \theta)`, for a prismatic one
-    :math:`p_o' = p_o + R_o a\, \theta`. The locked joint's ``<axis>``, ``<limit>``,
-    ``<dynamics>``, ``<mimic>``, ``<calibration>``, ``<safety_controller>`` and any
-    ``<transmission>`` naming it are removed; the rest of the file is kept. The dynamics of
-    the copy are those of the original with the joints held, as Pinocchio's
-    ``buildReducedModel`` computes them.
+    :math:`p_o' = p_o + R_o a\, \theta`. The dynamics of the copy are those of the
+    original with the joints held, as Pinocchio's ``buildReducedModel`` computes them.
+
+    A locked joint keeps its ``<parent>``, ``<child>`` and ``<origin>`` only (its axis,
+    limit, dynamics, mimic, calibration and any extension elements go); a
+    ``<transmission>`` whose joints are all locked is removed (with a warning when it was
+    the file's last: a file without transmissions loads as fully actuated, so say which
+    joints are driven with ``systems.load(..., actuated=[...])``). The rest of the file,
+    comments and namespace prefixes included, is kept.
 
     A joint that ``<mimic>``\ s a locked joint is locked too, at
-    ``multiplier * theta + offset`` (the Panda's second finger follows the first).
+    ``multiplier * theta + offset``, and so on down chains of mimics (the Panda's second
+    finger follows the first).
 
     Args:
-        path: source URDF (checked by :func:`validate_urdf`, mimic joints allowed).
-        out_path: where to write (through the one atomic writer).
+        path: source URDF. Only parsed here: the copy is checked by :func:`validate_urdf`
+            (so a source that fails only because of the joints to lock, e.g. a joint that
+            moves massless links, can be repaired).
+        out_path: where to write (through the one atomic writer); a file, not a folder.
         joints: joint names (locked at 0: metres or radians), or ``{name: position}``.
-        allow: checks of :func:`validate_urdf` to waive for the source and the copy (the
-            mimic check is always waived for the source, and for the copy while a mimic
-            joint is left free).
+        allow: checks of :func:`validate_urdf` to waive for the copy (the mimic check is
+            waived while a mimic joint is left free).
         overwrite: allow replacing an existing ``out_path``.
 
     Returns:
         ``out_path``.
 
     Raises:
-        UnknownNameError: a name that is not a movable joint of the file.
-        URDFError: ``out_path`` exists without ``overwrite``; a position that is not finite
-            or outside the joint's ``<limit>``; two positions that contradict a mimic
-            relation; no movable joint would be left; the copy fails :func:`validate_urdf`
-            (waiving the mimic check only if the source needed it).
+        UnknownNameError: a name that is not a joint of the file, or a joint that is not
+            movable.
+        URDFError: ``out_path`` is a folder or exists without ``overwrite``; no joint, or a
+            position that is not a finite number or lies outside the joint's ``<limit>``
+            (a limit with ``lower == upper``, as files that leave it out read, is not
+            checked); two positions that contradict a mimic relation; a transmission that
+            also drives a joint left free; no movable joint would be left; the copy fails
+            :func:`validate_urdf`. Nothing is written then.
     """
     out_path = Path(out_path)
-    if out_path.exists() and not overwrite:  # refuse before any work (checked again on write)
-        raise URDFError(f"{out_path} exists; pass overwrite=True to replace it")
-    if isinstance(joints, str):
-        raise URDFError(f"joints must be a list of names or a mapping, got the string {joints!r}")
-    urdf = validate_urdf(path, allow={"mimic", *allow})
-    positions = dict(joints) if isinstance(joints, Mapping) else {n: 0.0 for n in joints}
-    specs = {j.name: j for j in urdf.robot.joints if j.type in _MOVABLE}
-    _check_names(list(positions), list(specs), "movable joint")
-    for name, value in list(positions.items()):
-        value = float(value)
-        if not math.isfinite(value):
-            raise URDFError(f"position of joint {name!r} must be finite, got {value}")
-        positions[name] = value
-    followers = [j for j in specs.values() if j.mimic is not None and j.mimic.joint in positions]
-    for j in followers:
-        mult = 1.0 if j.mimic.multiplier is None else float(j.mimic.multiplier)
-        off = 0.0 if j.mimic.offset is None else float(j.mimic.offset)
-        implied = mult * positions[j.mimic.joint] + off
-        if j.name in positions and abs(positions[j.name] - implied) > 1e-12 * (1 + abs(implied)):
-            raise URDFError(
-                f"joint {j.name!r} mimics {j.mimic.joint!r} (position = {mult} * "
-                f"{j.mimic.joint} + {off}): locking {j.mimic.joint!r} at "
-                f"{positions[j.mimic.joint]} puts it at {implied}, not {positions[j.name]}"
-            )
-        if j.name not in positions:
-            _log.info(
-                "locking %r at %s: it mimics the locked joint %r", j.name, implied, j.mimic.joint
-            )
-        positions[j.name] = implied
+    _check_out_path(out_path, overwrite)
+    if isinstance(joints, (str, bytes)) or not isinstance(joints, (Sequence, Mapping)):
+        raise URDFError(
+            f"joints must be a list of joint names or a {{name: position}} mapping, got {joints!r}"
+        )
+    if not joints:
+        raise URDFError("joints is empty: name at least one joint to lock")
+    allow = _as_names(allow)
+    urdf = _load(path)  # the copy is checked in full; the source may need the lock to pass
+    every = {j.name: j for j in urdf.robot.joints}
+    specs = {n: j for n, j in every.items() if j.type in _MOVABLE}
+    positions = _lock_positions(joints, specs, every)
+    _add_mimic_followers(positions, specs)
     for name, value in positions.items():
-        lim = specs[name].limit
-        if specs[name].type != "continuous" and lim is not None:
-            lo, hi = lim.lower, lim.upper
-            if (lo is not None and value < lo) or (hi is not None and value > hi):
-                raise URDFError(
-                    f"joint {name!r} cannot be locked at {value}: its <limit> is [{lo}, {hi}]"
-                )
+        _check_lock_limit(specs[name], value)
     if len(positions) == len(specs):
         raise URDFError(
             f"locking {sorted(positions)} would leave {path} with no movable joint; "
             "keep at least one"
         )
-    tree = ET.parse(os.fspath(path))
+    tree = _parse(path)
     root = tree.getroot()
-    for el in root.iter("joint"):
+    transmissions = [
+        (tr, [(j.get("name") or (j.text or "").strip()) for j in tr.findall("joint")])
+        for tr in root.iter("transmission")
+    ]
+    for tr, names in transmissions:
+        locked = [n for n in names if n in positions]
+        free = [n for n in names if n not in positions]
+        if locked and free:
+            raise URDFError(
+                f"transmission {tr.get('name')!r} in {path} drives {names}; locking {locked} "
+                f"would leave {free} with an actuator whose other joints are gone: lock them "
+                "too, or remove the transmission from the file first"
+            )
+    for el in root.findall("joint"):
         name = el.get("name")
-        if name not in positions or el.get("type") not in _MOVABLE:
+        if name not in positions:
             continue
-        spec, value = specs[name], positions[name]
         origin = el.find("origin")
-        if value == 0.0:  # the placement is the origin's: keep its text as written
-            origin = None
-        elif origin is None:
-            origin = ET.SubElement(el, "origin")
-        if origin is not None:
-            _place_origin(origin, el.get("type"), spec.axis, value)
+        if positions[name] != 0.0:  # at 0 the placement is the origin's: keep its text
+            if origin is None:
+                origin = ET.SubElement(el, "origin")
+            _place_origin(origin, el.get("type"), specs[name].axis, positions[name])
         el.set("type", "fixed")
-        for tag in ("axis", "limit", "dynamics", "mimic", "calibration", "safety_controller"):
-            for child in el.findall(tag):
+        for child in list(el):  # a fixed joint is its parent, child and origin
+            if child.tag not in ("parent", "child", "origin") and child.tag is not ET.Comment:
                 el.remove(child)
-    for tr in list(root.iter("transmission")):
-        if any((j.get("name") or (j.text or "").strip()) in positions for j in tr.findall("joint")):
-            root.remove(tr)
-            _log.info("removed transmission %r: its joint is locked", tr.get("name"))
+    dropped = [tr for tr, names in transmissions if names and set(names) <= set(positions)]
+    for tr in dropped:
+        root.remove(tr)
+    if dropped:
+        names = [tr.get("name") for tr in dropped]
+        if len(dropped) == len(transmissions):
+            _log.warning(
+                "lock_joints: removed the transmissions %s of the locked joints; %s has no "
+                "transmission left, and a file without one loads as fully actuated: pass "
+                "actuated=[...] to systems.load to say which joints are driven",
+                names,
+                out_path,
+            )
+        else:
+            _log.info("lock_joints: removed the transmissions %s of the locked joints", names)
     mimic_left = any(j.mimic is not None and j.name not in positions for j in specs.values())
     _write_checked(tree, out_path, overwrite, allow={*allow, "mimic"} if mimic_left else allow)
     _log.info("wrote %s with joints locked at %s", out_path, positions)
     return out_path
+
+
+def _lock_positions(joints, specs: Mapping, every: Mapping) -> dict[str, float]:
+    """``{name: position}`` of the requested locks, names and values checked."""
+    items = joints.items() if isinstance(joints, Mapping) else ((n, 0.0) for n in joints)
+    positions: dict[str, float] = {}
+    for name, value in items:
+        if not isinstance(name, str):
+            raise URDFError(f"joint names must be strings, got {name!r}")
+        if name in every and name not in specs:
+            raise UnknownNameError(
+                f"joint {name!r} is {every[name].type}, not movable: there is nothing to lock; "
+                f"movable joints: {list(specs)}"
+            )
+        _check_names([name], list(specs), "movable joint")
+        if isinstance(value, (bool, str, bytes)) or value is None:
+            raise URDFError(f"position of joint {name!r} must be a number, got {value!r}")
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise URDFError(f"position of joint {name!r} must be a number, got {value!r}") from None
+        if not math.isfinite(number):
+            raise URDFError(f"position of joint {name!r} must be finite, got {value!r}")
+        positions[name] = number
+    return positions
+
+
+def _add_mimic_followers(positions: dict[str, float], specs: Mapping) -> None:
+    """Lock, in place, every joint that mimics a locked one (through chains of mimics) at
+    ``multiplier * leader + offset``; refuse a given position that contradicts it."""
+    changed = True
+    while changed:
+        changed = False
+        for j in specs.values():
+            if j.mimic is None or j.mimic.joint not in positions:
+                continue
+            mult = 1.0 if j.mimic.multiplier is None else float(j.mimic.multiplier)
+            off = 0.0 if j.mimic.offset is None else float(j.mimic.offset)
+            implied = mult * positions[j.mimic.joint] + off
+            if j.name in positions:
+                if abs(positions[j.name] - implied) > 1e-12 * (1 + abs(implied)):
+                    raise URDFError(
+                        f"joint {j.name!r} mimics {j.mimic.joint!r} (position = {mult} * "
+                        f"{j.mimic.joint} + {off}): locking {j.mimic.joint!r} at "
+                        f"{positions[j.mimic.joint]} puts it at {implied}, not {positions[j.name]}"
+                    )
+                continue
+            _log.info(
+                "locking %r at %s: it mimics the locked joint %r", j.name, implied, j.mimic.joint
+            )
+            positions[j.name] = implied
+            changed = True
+
+
+def _check_lock_limit(spec, value: float) -> None:
+    """Refuse a lock outside a joint's ``<limit>``; a limit with ``lower == upper`` (both
+    0 when a file leaves them out) reads as "not given", as it cannot be a joint's range."""
+    lim = spec.limit
+    if spec.type == "continuous" or lim is None or lim.lower is None or lim.upper is None:
+        return
+    lo, hi = float(lim.lower), float(lim.upper)
+    if lo == hi:
+        return
+    if not lo <= value <= hi:
+        why = f" (it mimics {spec.mimic.joint!r})" if spec.mimic is not None else ""
+        raise URDFError(
+            f"joint {spec.name!r} cannot be locked at {value}{why}: its <limit> is [{lo}, {hi}]"
+        )
+
+
+def _check_out_path(out_path: Path, overwrite: bool) -> None:
+    """Refuse, before any work, an ``out_path`` that is a folder or exists without
+    ``overwrite`` (the atomic writer checks the latter again)."""
+    if out_path.is_dir():
+        raise URDFError(f"{out_path} is a folder; give the path of the URDF file to write")
+    if out_path.exists() and not overwrite:
+        raise URDFError(f"{out_path} exists; pass overwrite=True to replace it")
+
+
+def _as_names(names: Collection[str]) -> tuple[str, ...]:
+    """A collection of names; a single string is one name (not its characters)."""
+    return (names,) if isinstance(names, str) else tuple(names)
+
+
+def _parse(path: str | os.PathLike) -> ET.ElementTree:
+    """The XML of a URDF, comments kept and its namespace prefixes registered (so that an
+    edited copy writes ``drake:`` tags as ``drake:``, not ``ns0:``)."""
+    path = os.fspath(path)
+    try:
+        for _, (prefix, uri) in ET.iterparse(path, events=("start-ns",)):
+            if prefix and not re.fullmatch(r"ns\d+", prefix):  # ElementTree's own names
+                ET.register_namespace(prefix, uri)
+        return ET.parse(path, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
+    except ET.ParseError as err:
+        raise URDFError(f"could not parse URDF {path!r} as XML: {err}") from err
 
 
 def _write_checked(
@@ -642,7 +752,7 @@ def _write_checked(
             validate_urdf(scratch, allow=allow)
         except URDFError as err:
             raise URDFError(
-                f"the edit would make {out_path} invalid, nothing written: {err}"
+                f"the edited copy fails validation, nothing written to {out_path}: {err}"
             ) from err
         data = scratch.read_bytes()
     with atomic_write(out_path, overwrite=overwrite, exists_error=URDFError, mode="wb") as fh:
