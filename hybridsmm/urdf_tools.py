@@ -122,8 +122,9 @@ def validate_urdf(path: str | os.PathLike, allow: Collection[str] = ()) -> yourd
     * every ``<inertial>`` is physical (``m > 0``, inertia
       positive semi-definite obeying the triangle inequality, or a massless placeholder);
     * at least one movable (revolute, continuous, prismatic) joint; no planar or floating
-      joint; every movable joint has a non-zero axis and moves a subtree with mass (else
-      :math:`M(q)` is singular);
+      joint; every movable joint has a non-zero axis (an ``<axis>`` element gives its
+      ``xyz``: yourdfpy reads an empty one as x, Pinocchio as zero) and moves a subtree
+      with mass (else :math:`M(q)` is singular);
     * non-negative ``<dynamics damping friction>``;
     * no ``<mimic>`` on a movable joint (waive with ``allow=("mimic",)``: the joint is
       then an independent coordinate, as Pinocchio builds it);
