@@ -143,8 +143,8 @@ def smmc(
     :data:`GRAM_SMALL_READOUT` times PyTorch's initialisation: with PyTorch's, the sinusoids
     add about :math:`n_q` times the identity to :math:`A^\\top A` at the start, so that
     :math:`M` starts dominated by random structure; with a tenth, a few per cent. In the
-    Fig. 2 study it lowered the SMM-C's test error in 41 of 49 cells paired with
-    ``"gram"``'s (up to 4.6×, most where the data are few) and raised it in 8, by 2–14 %
+    Fig. 2 study it lowered the SMM-C's test error in 42 of 56 cells paired with
+    ``"gram"``'s (up to 4.6×, most where the data are few) and raised it in 14, by 0.1–17 %
     (``docs/results/fig2_archive/tree_and_readout_trial``).
 
     ``"tree"`` is ``"gram_small"`` with the factor shaped by the kinematic tree (``parents``,
