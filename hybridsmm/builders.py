@@ -473,6 +473,7 @@ def from_urdf(
     armature: str | float | Sequence[float] | JointArmature | None = None,
     dissipation_form: str = DEFAULT_DISSIPATION_FORM,
     qnet: str = DEFAULT_QNET,
+    inertia_start: str = "urdf",
 ) -> StructuredMechanicalModel:
     """Compose an SMM-C from a URDF, choosing per term what is known and what is learned.
 
@@ -518,6 +519,11 @@ def from_urdf(
             :func:`smmc` (``"tree"`` with the URDF's joint tree). A
             learned residual on the URDF's mass matrix is a positive-semidefinite Cholesky
             network in every case (it starts at zero, which a Gram factor cannot).
+        inertia_start: where the ``physical`` terms' inertial parameters start:
+            ``"urdf"`` (the URDF's inertias) or ``"kinematic"`` (1 kg spheres on the links'
+            segments, from the joints' offsets alone: the URDF's masses, centres of mass and
+            inertias are not used; see
+            :class:`~hybridsmm.components.physical.InertialParameters`).
 
     Returns:
         a float64 :class:`~hybridsmm.models.StructuredMechanicalModel`; known terms hold no
@@ -554,7 +560,7 @@ def from_urdf(
 
     def inertial() -> InertialParameters:  # one parameter set for M and V
         if not shared:
-            shared.append(InertialParameters(robot, physical))
+            shared.append(InertialParameters(robot, physical, start=inertia_start))
         return shared[0]
 
     masses = {
@@ -620,6 +626,7 @@ def from_urdf(
         "armature": _armature_record(armature, arm),
         "dissipation_form": dissipation_form,
         "qnet": qnet,
+        "inertia_start": inertia_start,
     }
     return _stamp(model, "from_urdf", options, system)
 
@@ -685,12 +692,17 @@ MODEL_KINDS = {
     "prior": "known M, V, B from the URDF + learned dissipation network",
     "prior_friction": "known M, V, B from the URDF + learnable viscous/Coulomb friction",
     "prior_physical": "URDF M, V with learnable inertial parameters, known B, learned dissipation",
+    "kinematic": (
+        "SMM-C on the URDF's kinematic tree: M, V rigid-body terms whose inertial parameters "
+        "are learned from a naive start (the URDF's inertias unused), known B, learned "
+        "dissipation"
+    ),
     "true": "the true system (Pinocchio dynamics + URDF friction), nothing learned",
 }
 
 #: kinds of :data:`MODEL_KINDS` with a learned non-conservative force, whose
 #: ``dissipation_form`` applies (see :func:`dissipation_form_of`)
-LEARNED_FORCE_KINDS = frozenset({"smmc", "smm", "prior", "prior_physical"})
+LEARNED_FORCE_KINDS = frozenset({"smmc", "smm", "prior", "prior_physical", "kinematic"})
 
 
 def build_model(
@@ -765,6 +777,15 @@ def _build_model(kind, system, hidden, periodic, dissipation_form, qnet) -> Dyna
         return from_urdf(system, dissipation="friction", **kw)
     if kind == "prior_physical":
         return from_urdf(system, mass="physical", potential="physical", dissipation="learned", **kw)
+    if kind == "kinematic":
+        return from_urdf(
+            system,
+            mass="physical",
+            potential="physical",
+            dissipation="learned",
+            inertia_start="kinematic",
+            **kw,
+        )
     return system.true_model
 
 

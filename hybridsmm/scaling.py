@@ -42,7 +42,11 @@ once, from the training data, before training:
   of each transition with :math:`\ddot q = (\dot q' - \dot q)/\Delta t` (second order in
   :math:`\Delta t`); every learnable gear, armature and friction coefficient of the model
   joins that fit, and the results are clamped to stay physical (positive :math:`a, b, c`,
-  gear sign kept).
+  gear sign kept);
+* learned inertial parameters started from the kinematic tree alone
+  (:class:`~hybridsmm.components.physical.InertialParameters` with ``start="kinematic"``)
+  are first scaled per body, one factor of the mass and one of the rotational inertia about
+  the centre of mass, by non-negative least squares on the same equation (linear in them).
 
 Accelerations are estimated from the data as :math:`(\dot q' - \dot q)/\Delta t`. Scaling an
 input or a coordinate of the data by a constant then leaves the normalised problem, and so
@@ -65,6 +69,7 @@ from .components import (
     DissipationNet,
     ForceNet,
     GramMassMatrixNet,
+    InertialParameters,
     InputMatrixNet,
     JointArmature,
     JointFriction,
@@ -415,14 +420,16 @@ def _friction_terms(model):
 
 
 @torch.no_grad()
-def fit_physical_terms(model: StructuredMechanicalModel, dataset) -> dict[str, list[float]]:
+def fit_physical_terms(model: StructuredMechanicalModel, dataset) -> dict:
     r"""Set the learnable gears, armature and joint-friction coefficients of ``model`` to
     the linear least-squares fit of the manipulator equation to ``dataset`` (module
-    docstring); every other term stays as it is.
+    docstring), after scaling a naive (``start="kinematic"``) set of inertial parameters
+    per body to the data (:func:`_fit_body_scales`); every other term stays as it is.
 
     Returns:
         the fitted values, ``{"gear": [...], "armature": [...], "viscous": [...],
-        "coulomb": [...]}`` (only the kinds the model learns).
+        "coulomb": [...], "body_scale": {"mass": [...], "inertia": [...]}}`` (only the kinds
+        the model learns).
 
     Raises:
         DataError: data of another shape than the model's.
@@ -441,8 +448,13 @@ def fit_physical_terms(model: StructuredMechanicalModel, dataset) -> dict[str, l
     gear = gear if gear is not None and gear.learnable_gear else None
     fr = _friction_terms(model)
     fr = fr[0] if fr else None
+    inertial = [m for m in model.modules() if isinstance(m, InertialParameters) and m.from_data]
+    body_scales = _fit_body_scales(model, inertial[0], dataset) if inertial else None
     if arm is None and gear is None and fr is None:
-        return {}
+        for m in model.modules():
+            if hasattr(m, "from_data"):
+                m.from_data = False
+        return {} if body_scales is None else {"body_scale": body_scales}
     x, u, xn = _samples(dataset)
     dtype = next((p.dtype for p in model.parameters()), torch.float64)
     x, u, xn = x.to(dtype), u.to(dtype), xn.to(dtype)
@@ -505,5 +517,103 @@ def fit_physical_terms(model: StructuredMechanicalModel, dataset) -> dict[str, l
         if hasattr(m, "from_data"):
             m.from_data = False
     out = {k: v.tolist() for k, v in new.items() if v is not None}
+    if body_scales is not None:
+        out["body_scale"] = body_scales
     _log.info("physical terms fitted to the data by least squares: %s", out)
+    return out
+
+
+def _nnls(A: torch.Tensor, b: torch.Tensor, iterations: int = 100) -> torch.Tensor:
+    r""":math:`\min_{s \ge 0}\|As - b\|` by Lawson and Hanson's active-set method
+    ("Solving Least Squares Problems", 1974, ch. 23), for the few columns of a body fit."""
+    n = A.shape[1]
+    s = torch.zeros(n, dtype=A.dtype)
+    free = torch.zeros(n, dtype=torch.bool)
+    tol = 1e-12 * float(A.abs().max()) * float(b.abs().max()) * A.shape[0]
+    for _ in range(iterations):
+        w = A.T @ (b - A @ s)
+        if bool(free.all()) or float(w[~free].max()) <= tol:
+            break
+        j = int(torch.where(free, torch.full_like(w, -torch.inf), w).argmax())
+        free[j] = True
+        while True:
+            z = torch.zeros(n, dtype=A.dtype)
+            z[free] = torch.linalg.lstsq(A[:, free], b.unsqueeze(-1)).solution.squeeze(-1)
+            if bool((z[free] > 0).all()):
+                s = z
+                break
+            neg = free & (z <= 0)
+            alpha = float((s[neg] / (s[neg] - z[neg])).min())
+            s = s + alpha * (z - s)
+            free &= s > 1e-15
+    return s
+
+
+def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, list[float]]:
+    r"""Put a naive start of learned inertial parameters into the data's units: per learned
+    body a factor :math:`a_k > 0` of its mass (and first moment) and :math:`b_k > 0` of its
+    rotational inertia about the centre of mass
+    (:meth:`~hybridsmm.components.physical.InertialParameters.scale_bodies`; one factor per
+    body for the ``"scale"`` parameterization), fitted by non-negative least squares to the
+    manipulator equation, which is linear in them, at each transition's midpoint:
+
+    .. math::
+
+        \sum_k a_k\, Y_k \pi^{m}_k + b_k\, Y_k \pi^{I}_k = B u + F_{\text{known}}
+        - \sum_{k\ \text{fixed}} Y_k \pi_k,
+
+    with :math:`Y_k(q, \dot q, \ddot q)` body :math:`k`'s columns of the joint torque
+    regressor, :math:`\pi_k = \pi^m_k + \pi^I_k` split into the point-mass part (mass,
+    first moment, parallel-axis inertia) and the rotational inertia about the centre of
+    mass, :math:`\ddot q = (\dot q' - \dot q)/\Delta t`, and only the model's network-free
+    force terms on the right (a learned :math:`\tilde F` starts near no force). Factors the
+    data do not determine (a zero fit) are floored at 1 % of the median factor.
+    """
+    nq = model.nq
+    x, u, xn = _samples(dataset)
+    x, u, xn = x.double(), u.double(), xn.double()
+    mask = tuple(dataset.angle_mask)
+    dx = wrap_state(xn - x, mask) if any(mask) else xn - x
+    xm = x + 0.5 * dx
+    q, v = xm[:, :nq], xm[:, nq:]
+    acc = dx[:, nq:] / float(dataset.dt)
+    Y = torch.from_numpy(inertial.robot.joint_torque_regressor(q.numpy(), v.numpy(), acc.numpy()))
+    with torch.no_grad():
+        pi = inertial.dynamic_parameters().double()
+    nb = pi.shape[0]
+    Y = Y.reshape(Y.shape[0], nq, nb, 10)
+    # the point-mass part of each body (mass, first moment, parallel-axis inertia)
+    c = pi[:, 1:4] / pi[:, :1].clamp_min(1e-300)
+    cc = torch.stack([c[:, 1] ** 2 + c[:, 2] ** 2, -c[:, 0] * c[:, 1], c[:, 0] ** 2 + c[:, 2] ** 2,
+                      -c[:, 0] * c[:, 2], -c[:, 1] * c[:, 2], c[:, 0] ** 2 + c[:, 1] ** 2], -1)  # fmt: skip
+    pi_m = torch.cat([pi[:, :4], pi[:, :1] * cc], -1)
+    pi_rot = pi - pi_m
+    rhs = torch.zeros(x.shape[0], nq, dtype=torch.float64)
+    for t in _known(model.input):
+        rhs = rhs + t.force(q, u).double()
+    for t in _known(model.dissipation_term):
+        rhs = rhs + t.force(q, v).double()
+    learned = inertial._learn_idx
+    fixed = torch.ones(nb, dtype=torch.bool)
+    fixed[learned] = False
+    rhs = rhs - torch.einsum("nikj,kj->ni", Y[:, :, fixed], pi[fixed])
+    whole = inertial.parameterization == "scale"
+    parts = [pi[learned]] if whole else [pi_m[learned], pi_rot[learned]]
+    A = torch.cat([torch.einsum("nikj,kj->nik", Y[:, :, learned], p) for p in parts], -1)
+    A = A.reshape(-1, A.shape[-1])
+    norms = A.pow(2).sum(0).sqrt().clamp_min(1e-300)
+    f = _nnls(A / norms, rhs.reshape(-1)) / norms
+    positive = f[f > 0]
+    if positive.numel() == 0:
+        _log.warning(
+            "the data fit no positive scale of the kinematic inertia guess; it stays as it is"
+        )
+        inertial.from_data = False
+        return {}
+    f = f.clamp_min(1e-2 * float(positive.median()))
+    n = len(learned)
+    mass_f, inertia_f = (f, None) if whole else (f[:n], f[n:])
+    inertial.scale_bodies(mass_f, inertia_f)
+    out = {"mass": mass_f.tolist(), "inertia": (mass_f if whole else inertia_f).tolist()}
+    _log.info("kinematic inertia guess scaled per body: %s", out)
     return out

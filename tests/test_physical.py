@@ -171,3 +171,129 @@ def test_fitting_a_wrong_urdf_recovers_the_masses(tmp_path):
     Trainer(model, cfg).fit(train)
     masses = model.mass.inertial.masses().detach()
     assert torch.allclose(masses, torch.ones(2, **F64), rtol=0.01), masses
+
+
+# ------------------------------------------------------------------ the kinematic start
+def test_kinematic_guess_reads_the_joint_offsets_not_the_inertias(tmp_path):
+    """The guess is the same for a URDF whose every mass and inertia is changed; each body
+    is a 1 kg sphere centred on its segment's midpoint (to the child joint, or the farthest
+    frame of a leaf) with a positive-definite pseudo-inertia."""
+    system = hs.systems.load("ur5")
+    robot = system.robot
+    guess = robot.kinematic_inertia_guess()
+    other = hs.systems.from_urdf(perturb_urdf(system.urdf_path, tmp_path / "w.urdf", 2.7))
+    assert not np.allclose(other.robot.dynamic_parameters(), robot.dynamic_parameters())
+    np.testing.assert_array_equal(other.robot.kinematic_inertia_guess(), guess)
+    model = robot.model
+    np.testing.assert_allclose(guess[:, 0], 1.0)
+    for k in range(len(guess) - 1):  # a chain: body k's segment ends at joint k+1's origin
+        np.testing.assert_allclose(guess[k, 1:4], model.jointPlacements[k + 2].translation / 2)
+    tool = max((f.placement.translation for f in model.frames if f.parentJoint == 6),
+               key=np.linalg.norm)  # fmt: skip
+    np.testing.assert_allclose(guess[-1, 1:4], tool / 2)
+    J = ph.pseudo_inertia(torch.from_numpy(guess))
+    assert bool((torch.linalg.eigvalsh(J)[:, 0] > 0).all())
+    assert np.allclose(robot.kinematic_inertia_guess(3.0), 3.0 * guess)
+    with pytest.raises(hs.exceptions.InvalidValueError, match="finite positive"):
+        robot.kinematic_inertia_guess(-1.0)
+
+
+def test_kinematic_start_learns_every_body_and_keeps_the_users_bodies(tmp_path):
+    robot = hs.systems.load("panda_arm").robot
+    params = ph.InertialParameters(robot, start="kinematic")
+    assert all(params.learnable_mask) and params.from_data
+    np.testing.assert_allclose(
+        params.dynamic_parameters().detach(), robot.kinematic_inertia_guess(), atol=1e-12
+    )
+    some = ph.InertialParameters(robot, start="kinematic", bodies=["panda_joint7"])
+    pi = some.dynamic_parameters().detach().numpy()
+    np.testing.assert_allclose(pi[:6], robot.dynamic_parameters()[:6], atol=1e-12)
+    np.testing.assert_allclose(pi[6], robot.kinematic_inertia_guess()[6], atol=1e-12)
+    with pytest.raises(UnknownNameError, match="valid: \\['urdf', 'kinematic'\\]"):
+        ph.InertialParameters(robot, start="cad")
+
+
+@pytest.mark.parametrize("kind", ph.PARAMETERIZATIONS)
+def test_scale_bodies_scales_mass_and_inertia_about_the_centre_of_mass(kind):
+    """Closed form: m -> a m, c unchanged, I_c -> b I_c (b = a for the whole-body scale)."""
+    robot = hs.systems.load("ur5").robot
+    params = ph.InertialParameters(robot, kind)
+    before = params.dynamic_parameters().detach().clone()
+    a = torch.linspace(0.5, 3.0, 6, **F64)
+    b = a if kind == "scale" else torch.linspace(4.0, 0.2, 6, **F64)
+    params.from_data = True
+    params.scale_bodies(a, None if kind == "scale" else b)
+    assert not params.from_data
+    after = params.dynamic_parameters().detach()
+
+    def split(pi):
+        m, c = pi[:, 0], pi[:, 1:4] / pi[:, :1]
+        inertia = torch.zeros(len(pi), 3, 3, **F64)
+        inertia[:, ph._I_ROWS, ph._I_COLS] = pi[:, 4:]
+        inertia[:, ph._I_COLS, ph._I_ROWS] = pi[:, 4:]
+        par = m[:, None, None] * (c.pow(2).sum(-1)[:, None, None] * torch.eye(3, **F64)
+                                  - c[:, :, None] * c[:, None, :])  # fmt: skip
+        return m, c, inertia - par
+
+    m0, c0, ic0 = split(before)
+    m1, c1, ic1 = split(after)
+    torch.testing.assert_close(m1, a * m0, rtol=1e-10, atol=0)
+    torch.testing.assert_close(c1, c0, rtol=1e-9, atol=1e-12)
+    torch.testing.assert_close(ic1, b[:, None, None] * ic0, rtol=1e-8, atol=1e-12)
+    with pytest.raises(hs.exceptions.ShapeError, match="6 finite positive"):
+        params.scale_bodies(-a)
+    if kind == "scale":
+        with pytest.raises(hs.exceptions.ShapeError, match="whole bodies"):
+            params.scale_bodies(a, 2 * a)
+
+
+def test_nnls_matches_scipy():
+    from scipy.optimize import nnls
+
+    from hybridsmm.scaling import _nnls
+
+    g = torch.Generator().manual_seed(0)
+    for _ in range(20):
+        A = torch.randn(40, 8, generator=g, **F64)
+        b = torch.randn(40, generator=g, **F64)
+        ref, _ = nnls(A.numpy(), b.numpy())
+        np.testing.assert_allclose(_nnls(A, b).numpy(), ref, atol=1e-10)
+
+
+def test_the_body_scale_fit_recovers_wrong_masses_and_inertias():
+    """Noiseless transitions of the true UR5 at dt = 1 ms (the finite-difference
+    acceleration is then accurate); a start whose masses are a_k and rotational inertias b_k
+    times the true ones: the fit returns 1/a_k and 1/b_k, and the model the true dynamics."""
+    system = hs.systems.load("ur5")
+    params = ph.InertialParameters(system.robot)
+    a = torch.tensor([0.5, 2.0, 1.5, 0.7, 3.0, 1.2], **F64)
+    b = torch.tensor([2.0, 0.6, 1.1, 4.0, 0.5, 2.5], **F64)
+    params.scale_bodies(a, b)
+    params.from_data = True
+    model = hs.from_urdf(system, mass=ph.PhysicalMassMatrix(params),
+                         potential=ph.PhysicalPotential(params))  # fmt: skip
+    g = torch.Generator().manual_seed(1)
+    n, dt = 400, 1e-3
+    x = torch.cat([torch.rand(n, 6, generator=g, **F64) * 4 - 2,
+                   torch.rand(n, 6, generator=g, **F64) * 4 - 2], -1)  # fmt: skip
+    u = (torch.rand(n, 6, generator=g, **F64) * 2 - 1) * torch.tensor(system.robot.effort_limit)
+    step = hs.integrators.make_integrator("rk4", system.true_model, dt, substeps=4)
+    with torch.no_grad():
+        xn = step(x, u)
+    ds = data.TransitionDataset(x, u, xn, dt, "ur5", system.angle_mask)
+    fit = hs.scaling.fit_physical_terms(model, ds)
+    # (the shoulder's centre of mass is on its vertical axis: its mass moves nothing, the
+    # data do not determine it, and the fit floors it)
+    mass = torch.tensor(fit["body_scale"]["mass"], **F64)
+    torch.testing.assert_close(mass[1:], 1 / a[1:], rtol=2e-3, atol=0)
+    assert 0 < mass[0] < 0.05 * mass[1:].median()
+    # the wrist's rotational inertia about its axis is the one part a wrist's data see least
+    torch.testing.assert_close(
+        torch.tensor(fit["body_scale"]["inertia"], **F64), 1 / b, rtol=2e-2, atol=0
+    )
+    q = x[:8, :6]
+    with torch.no_grad():
+        torch.testing.assert_close(
+            model.mass_matrix(q), system.true_model.mass_matrix(q), rtol=2e-2, atol=1e-4
+        )
+    assert not params.from_data

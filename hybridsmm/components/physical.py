@@ -29,7 +29,8 @@ triangle inequalities) iff its pseudo-inertia is positive definite (Wensing et a
   mass and inertia together and keeps the centre of mass (how
   :func:`~hybridsmm.urdf_tools.perturb_urdf` makes a wrong URDF).
 
-Both start at the URDF's values. :class:`PhysicalMassMatrix` and :class:`PhysicalPotential`
+Both start at the URDF's values, or (``start="kinematic"``) at a guess from the kinematic
+tree alone: the model then knows the joints' axes and offsets, not the bodies' inertias. :class:`PhysicalMassMatrix` and :class:`PhysicalPotential`
 share one :class:`InertialParameters`; with a constant input matrix the model then uses one
 fused ABA call per sample whose backward gives :math:`\partial\ddot q/\partial\pi =
 -M^{-1}Y(q,\dot q,\ddot q)`. The user's ``pinocchio.Model`` is never modified: a copy
@@ -61,11 +62,14 @@ __all__ = [
     "PhysicalMassMatrix",
     "PhysicalPotential",
     "PARAMETERIZATIONS",
+    "INERTIA_STARTS",
     "pseudo_inertia",
 ]
 
 #: valid ``parameterization`` values of :class:`InertialParameters`
 PARAMETERIZATIONS = ("log_cholesky", "scale")
+#: valid ``start`` values of :class:`InertialParameters`
+INERTIA_STARTS = ("urdf", "kinematic")
 
 # entries of U (row-major 4x4) filled by [exp(θ_0..3) on the diagonal, θ_4..9 above it]
 _U_SLOTS = (0, 5, 10, 15, 1, 2, 3, 6, 7, 11)
@@ -96,6 +100,15 @@ def _pi_from_pseudo_inertia(J: torch.Tensor) -> torch.Tensor:
     )
 
 
+def _theta_of(J: torch.Tensor) -> torch.Tensor:
+    """The log-Cholesky parameters ``(n, 10)`` of positive-definite pseudo-inertias
+    ``(n, 4, 4)``: :math:`J = UU^\top`, :math:`U` upper triangular."""
+    flip = torch.flip(torch.eye(4, dtype=torch.float64), [0])
+    U = flip @ torch.linalg.cholesky(flip @ J @ flip) @ flip  # upper, J = U Uᵀ
+    flat = U.reshape(J.shape[0], 16)[:, list(_U_SLOTS)]
+    return torch.cat([flat[:, :4].log(), flat[:, 4:]], -1)
+
+
 class InertialParameters(nn.Module):
     r"""Learnable inertial parameters :math:`\pi` of a robot's bodies (module docstring).
 
@@ -104,7 +117,13 @@ class InertialParameters(nn.Module):
             are the starting point (its model is copied, never modified).
         parameterization: ``"log_cholesky"`` or ``"scale"``.
         bodies: joint or link names of the bodies to learn (default: every body with
-            mass); the others stay at their URDF values.
+            mass; with ``start="kinematic"`` every body); the others stay at their URDF
+            values.
+        start: where the learned bodies start: ``"urdf"`` (the URDF's inertias) or
+            ``"kinematic"`` (a guess from the kinematic tree alone, 1 kg spheres on the
+            links' segments, :meth:`~hybridsmm.pinocchio.PinocchioRobot.kinematic_inertia_guess`:
+            the model then uses the URDF's joint axes and offsets but none of its masses,
+            centres of mass or inertias).
 
     Attributes:
         robot: a private robot copy whose dynamics use the current parameters.
@@ -112,7 +131,8 @@ class InertialParameters(nn.Module):
         learnable_mask: ``(nb,)`` True for learned bodies.
 
     Raises:
-        UnknownNameError: unknown parameterization or body name (lists the valid ones).
+        UnknownNameError: unknown parameterization, start or body name (lists the valid
+            ones).
         URDFError: a learned body whose URDF pseudo-inertia is not positive definite
             (``"log_cholesky"`` only; use ``"scale"`` or give it a non-degenerate inertia).
     """
@@ -122,6 +142,7 @@ class InertialParameters(nn.Module):
         robot: PinocchioRobot,
         parameterization: str = "log_cholesky",
         bodies: Sequence[str] | None = None,
+        start: str = "urdf",
     ):
         super().__init__()
         if parameterization not in PARAMETERIZATIONS:
@@ -129,11 +150,16 @@ class InertialParameters(nn.Module):
                 f"unknown inertial parameterization {parameterization!r}; valid: "
                 f"{list(PARAMETERIZATIONS)}"
             )
+        if start not in INERTIA_STARTS:
+            raise UnknownNameError(
+                f"unknown inertia start {start!r}; valid: {list(INERTIA_STARTS)}"
+            )
         pi0 = robot.dynamic_parameters()
         self.parameterization = parameterization
+        self.start = start
         self.joint_names = robot.joint_names
         self.body_names = robot.body_names
-        learn = pi0[:, 0] > 0
+        learn = pi0[:, 0] > 0 if start == "urdf" else np.ones(len(pi0), dtype=bool)
         if bodies is not None:
             valid = set(self.joint_names) | set(self.body_names)
             unknown = [b for b in bodies if b not in valid]
@@ -149,6 +175,8 @@ class InertialParameters(nn.Module):
                 ]
             )
             learn &= chosen
+        if start == "kinematic":  # the learned bodies forget the URDF's inertias
+            pi0[learn] = robot.kinematic_inertia_guess()[learn]
         self.learnable_mask = tuple(bool(b) for b in learn)
         self.register_buffer("pi0", torch.from_numpy(pi0.copy()))
         idx = torch.nonzero(torch.from_numpy(learn)).flatten()
@@ -165,11 +193,60 @@ class InertialParameters(nn.Module):
                     f"(eigenvalues {eig.tolist()}): a point mass or a body violating the "
                     "triangle inequality; use parameterization='scale' or fix their inertia"
                 )
-            flip = torch.flip(torch.eye(4, dtype=torch.float64), [0])
-            U0 = flip @ torch.linalg.cholesky(flip @ J0 @ flip) @ flip  # upper, J0 = U0 U0ᵀ
-            flat = U0.reshape(len(idx), 16)[:, list(_U_SLOTS)]
-            self.theta = nn.Parameter(torch.cat([flat[:, :4].log(), flat[:, 4:]], -1))
+            self.theta = nn.Parameter(_theta_of(J0))
         self._robot = robot.with_inertial_parameters(self.dynamic_parameters)
+        # a naive start is put in the data's units by hybridsmm.scaling.calibrate (one
+        # positive factor per learned body, fitted by least squares)
+        self.from_data = start == "kinematic"
+
+    @torch.no_grad()
+    def scale_bodies(self, mass_factors, inertia_factors=None) -> None:
+        r"""Rescale each learned body ``(n_learned,)`` factors, in the joint order of the
+        learned bodies; clears ``from_data``.
+
+        ``mass_factors`` :math:`a_k` scale the mass and first moment (the centre of mass
+        stays), ``inertia_factors`` :math:`b_k` the rotational inertia about the centre of
+        mass: :math:`m \leftarrow a m`, :math:`I_c \leftarrow b I_c`. Without
+        ``inertia_factors`` the body scales as a whole (:math:`b = a`). Positive factors keep
+        a consistent body consistent. The ``"scale"`` parameterization takes whole-body
+        factors only.
+
+        Raises:
+            ShapeError: not one finite positive factor per learned body, or inertia factors
+                for the ``"scale"`` parameterization.
+        """
+        n = len(self._learn_idx)
+
+        def factors(values, what):
+            f = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
+            if f.shape != (n,) or not bool(torch.isfinite(f).all()) or bool((f <= 0).any()):
+                raise ShapeError(
+                    f"need {n} finite positive {what} (one per learned body), got {f.tolist()}"
+                )
+            return f
+
+        a = factors(mass_factors, "mass factors")
+        b = a if inertia_factors is None else factors(inertia_factors, "inertia factors")
+        if self.parameterization == "scale":
+            if inertia_factors is not None and not torch.equal(a, b):
+                raise ShapeError("the 'scale' parameterization scales whole bodies only")
+            self.log_scale.add_(a.log().to(self.log_scale.dtype))
+        else:
+            pi = self._learned().double()
+            m, h = pi[:, :1], pi[:, 1:4]
+            c = h / m
+            # parallel-axis part m (|c|² 1 - c cᵀ) in Pinocchio's order of I
+            eye = torch.eye(3, dtype=torch.float64)
+            par = m[..., None] * (
+                c.pow(2).sum(-1)[:, None, None] * eye - c[:, :, None] * c[:, None, :]
+            )
+            par = par[:, _I_ROWS, _I_COLS]
+            rot = pi[:, 4:] - par
+            new = torch.cat(
+                [a[:, None] * m, a[:, None] * h, a[:, None] * par + b[:, None] * rot], -1
+            )
+            self.theta.copy_(_theta_of(pseudo_inertia(new)).to(self.theta.dtype))
+        self.from_data = False
 
     @property
     def robot(self) -> PinocchioRobot:

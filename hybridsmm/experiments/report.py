@@ -130,6 +130,7 @@ MODEL_NAMES = {
     "smmc": "SMM-C",
     "smm": "SMM",
     "prior": "prior",
+    "kinematic": "SMM-C (kinematic tree)",
     "true": "true model",
 }
 
@@ -289,7 +290,14 @@ def _bbnn_of(label: str) -> str:
 
 #: one colour per model kind in every panel (periodic variants dashed, other SMM-C
 #: configuration networks dotted, same colour)
-_MODEL_COLORS = {"bbnn": "C0", "smmc": "C1", "smm": "C2", "prior": "C3", "true": "C7"}
+_MODEL_COLORS = {
+    "bbnn": "C0",
+    "smmc": "C1",
+    "smm": "C2",
+    "prior": "C3",
+    "kinematic": "C4",
+    "true": "C7",
+}
 #: marker and line of SMM-C cells with non-default configuration networks in Fig. 2 (drawn
 #: faded, without their band; periodic cells keep the marker, dashed): the previous default
 #: ``"gram"`` diamonds dashed, ``"fourier"`` triangles dash-dotted, ``"sin"`` triangles

@@ -239,6 +239,51 @@ class PinocchioRobot:
             [self.model.inertias[j].toDynamicParameters() for j in range(1, self.model.njoints)]
         )
 
+    def kinematic_inertia_guess(self, mass: float = 1.0) -> np.ndarray:
+        r"""Inertial parameters guessed from the kinematic tree alone, ``(nb, 10)`` in
+        :meth:`dynamic_parameters`' order; the URDF's masses and inertias are not read.
+
+        Body :math:`k`'s *segment* runs from its joint's origin to the mean origin of its
+        child joints (for a leaf, to the farthest frame it carries: a merged tool or hand;
+        the robot's mean segment length when it carries none). The guess is a uniform solid
+        sphere of mass ``mass`` [kg] centred on the segment's midpoint :math:`c`, of radius
+        :math:`\rho = \max(L/2,\ \bar L/4)` (:math:`L` the segment's length, :math:`\bar L`
+        the mean over bodies): :math:`I_c = \tfrac25 m\rho^2\mathbb 1`, so every body's
+        pseudo-inertia is positive definite. Used as the naive start of learned inertial
+        parameters (:class:`~hybridsmm.components.physical.InertialParameters` with
+        ``start="kinematic"``): what a user knows of a robot without its inertias.
+
+        Args:
+            mass: the mass of every body [kg].
+
+        Raises:
+            InvalidValueError: ``mass`` not a finite positive number.
+        """
+        if not (np.isfinite(mass) and mass > 0):
+            raise InvalidValueError(f"mass must be a finite positive number [kg], got {mass!r}")
+        m = self.model
+        ends = []
+        for j in range(1, m.njoints):
+            kids = [
+                m.jointPlacements[c].translation for c in range(1, m.njoints) if m.parents[c] == j
+            ]
+            if kids:
+                ends.append(np.mean(kids, axis=0))
+                continue
+            pts = [f.placement.translation for f in m.frames if f.parentJoint == j]
+            ends.append(max(pts, key=np.linalg.norm) if pts else np.zeros(3))
+        ends = np.asarray(ends, dtype=float)
+        lengths = np.linalg.norm(ends, axis=1)
+        mean = float(lengths[lengths > 0].mean()) if np.any(lengths > 0) else 0.1
+        out = np.empty((len(ends), 10))
+        for k, (end, length) in enumerate(zip(ends, lengths, strict=True)):
+            if length == 0:  # a leaf carrying nothing: a sphere at its joint, of the robot's scale
+                end = np.zeros(3)
+            rho = max(length / 2, mean / 4)
+            body = pin.Inertia(float(mass), end / 2, 0.4 * mass * rho**2 * np.eye(3))
+            out[k] = body.toDynamicParameters()
+        return out
+
     def with_inertial_parameters(self, source: Callable[[], torch.Tensor]) -> PinocchioRobot:
         r"""A robot on a private copy of this model whose inertias follow ``source()``.
 
@@ -467,6 +512,22 @@ class PinocchioRobot:
         for k in range(q.shape[0]):
             out[k] = pin.computeJointTorqueRegressor(m, d, qp[k], v[k], a[k])
         return out
+
+    def joint_torque_regressor(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> np.ndarray:
+        r"""Pinocchio's joint torque regressor per sample: :math:`\tau = Y(q, \dot q, \ddot q)
+        \pi` with :math:`\pi` :meth:`dynamic_parameters` flattened (body-major).
+
+        Args:
+            q: positions ``(B, nq)`` (NumPy, float64).
+            v: velocities ``(B, nq)``.
+            a: accelerations ``(B, nq)``.
+
+        Returns:
+            :math:`Y` ``(B, nq, 10 nb)``; it depends on the kinematic tree only, not on the
+            model's inertias.
+        """
+        q, v, a = (np.asarray(t, dtype=float).reshape(-1, self.nq) for t in (q, v, a))
+        return self._np_regressors(q, v, a)
 
     def _np_potential_regressor(self, q):
         """:math:`r(q)` with :math:`V = r(q)^\\top \\pi`, per sample, ``(B, 10 nb)``."""
