@@ -78,6 +78,7 @@ from .components import (
     ZeroDissipation,
     ZeroPotential,
 )
+from .components.physical import pi_of_theta
 from .exceptions import DataError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 
@@ -305,6 +306,16 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
     )
     return s
 
+
+#: ridge weight of the all-parameter fit of a kinematic inertia start, on columns of unit
+#: norm (:func:`_fit_body_scales`): directions the data determine ten times less than
+#: this stay at the scaled guess
+INERTIAL_RIDGE = 1e-6
+#: L-BFGS iterations of the all-parameter fit of a kinematic inertia start
+#: (:func:`_fit_body_scales`)
+INERTIAL_FIT_ITERATIONS = 2000
+
+_LOG_RANGE = 30.0  # |log| of a Cholesky factor's diagonal in the fit: e^±30, far past any body
 
 _MASS_NETS = (CholeskyMassMatrixNet, GramMassMatrixNet)
 _NET_TERMS = (*_MASS_NETS, PotentialNet, InputMatrixNet, DissipationNet, ForceNet)
@@ -549,25 +560,78 @@ def _nnls(A: torch.Tensor, b: torch.Tensor, iterations: int = 100) -> torch.Tens
     return s
 
 
+class _one_step_error:
+    """The model's one-step prediction error on (up to ``_MAX_SAMPLES`` of) the data, RK4
+    with the data's sub-steps (``meta["substeps"]``): the judge of each start fit, which
+    keeps the parameters it had when a fit does not lower it (a fit on finite-difference
+    accelerations can be wrong where the step does not resolve the dynamics)."""
+
+    def __init__(self, model, dataset):
+        from .integrators import make_integrator
+
+        self.model = model
+        self.x, self.u, self.xn = (t.double() for t in _samples(dataset))
+        self.mask = tuple(dataset.angle_mask)
+        sub = int(dataset.meta.get("substeps", 1)) if isinstance(dataset.meta, dict) else 1
+        self.step = make_integrator("rk4", model, float(dataset.dt), max(sub, 1))
+        self.saved = self._state()
+        self.best = self._error()
+
+    def _state(self):
+        return {k: v.detach().clone() for k, v in self.model.state_dict().items()}
+
+    def _error(self) -> float:
+        with torch.no_grad():
+            pred = self.step(self.x, self.u)
+            err = wrap_state(pred - self.xn, self.mask) if any(self.mask) else pred - self.xn
+            e = float(err.pow(2).mean())
+        return e if e == e else float("inf")  # NaN: a diverged prediction
+
+    def current(self) -> float:
+        return self.best
+
+    def keep_if_better(self) -> float:
+        """The error now; restores the previous parameters if it is not lower."""
+        e = self._error()
+        if e < self.best:
+            self.best, self.saved = e, self._state()
+        else:
+            self.model.load_state_dict(self.saved)
+            _log.info("a start fit raised the one-step error (%.3g > %.3g): undone", e, self.best)
+        return e
+
+
 def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, list[float]]:
-    r"""Put a naive start of learned inertial parameters into the data's units: per learned
-    body a factor :math:`a_k > 0` of its mass (and first moment) and :math:`b_k > 0` of its
-    rotational inertia about the centre of mass
-    (:meth:`~hybridsmm.components.physical.InertialParameters.scale_bodies`; one factor per
-    body for the ``"scale"`` parameterization), fitted by non-negative least squares to the
-    manipulator equation, which is linear in them, at each transition's midpoint:
+    r"""Put a naive start of learned inertial parameters into the data's units, in two
+    linear fits of the manipulator equation at each transition's midpoint (it is linear in
+    the inertial parameters, :math:`Y(q, \dot q, \ddot q)\pi = Bu + F_{\text{known}}`, with
+    :math:`\ddot q = (\dot q' - \dot q)/\Delta t` and only the model's network-free force
+    terms on the right: a learned :math:`\tilde F` starts near no force):
 
-    .. math::
+    1. *scale*: per learned body a factor :math:`a_k > 0` of its mass (and first moment) and
+       :math:`b_k > 0` of its rotational inertia about the centre of mass
+       (:meth:`~hybridsmm.components.physical.InertialParameters.scale_bodies`; one factor
+       per body for the ``"scale"`` parameterization), by non-negative least squares on
+       :math:`\sum_k a_k Y_k\pi^m_k + b_k Y_k\pi^I_k`, :math:`\pi_k = \pi^m_k + \pi^I_k` split
+       into the point-mass part (mass, first moment, parallel-axis inertia) and the
+       rotational inertia about the centre of mass. Factors the data do not determine (a
+       zero fit) are floored at 1 % of the median factor.
+    2. *all parameters* (``"log_cholesky"`` only): the ridge regression of every learned
+       :math:`\pi` around the scaled guess :math:`\pi_s`, in columns scaled to unit norm
+       (:math:`\hat A = A D^{-1}`, :math:`\delta = D(\pi - \pi_s)`),
+       :math:`\min \|\hat A\delta - r\|^2 + \lambda\|\delta\|^2`, :math:`\lambda` =
+       ``INERTIAL_RIDGE``, over physically consistent bodies only: :math:`\pi` is the
+       log-Cholesky map of :math:`\theta` and the quadratic is minimised over
+       :math:`\theta` by L-BFGS (``INERTIAL_FIT_ITERATIONS``), the unconstrained least
+       squares followed by a projection being the alternative that fails: a planar link
+       identifies its inertia about the joint axis, not the other two, and the fitted one
+       then breaks the triangle inequality. What the data determine (a centre of mass the
+       guess put on a joint, e.g. a leaf link's) moves there, what they do not stays near
+       the guess or moves as far as consistency needs.
 
-        \sum_k a_k\, Y_k \pi^{m}_k + b_k\, Y_k \pi^{I}_k = B u + F_{\text{known}}
-        - \sum_{k\ \text{fixed}} Y_k \pi_k,
-
-    with :math:`Y_k(q, \dot q, \ddot q)` body :math:`k`'s columns of the joint torque
-    regressor, :math:`\pi_k = \pi^m_k + \pi^I_k` split into the point-mass part (mass,
-    first moment, parallel-axis inertia) and the rotational inertia about the centre of
-    mass, :math:`\ddot q = (\dot q' - \dot q)/\Delta t`, and only the model's network-free
-    force terms on the right (a learned :math:`\tilde F` starts near no force). Factors the
-    data do not determine (a zero fit) are floored at 1 % of the median factor.
+    Each fit is kept only if it lowers the model's one-step prediction error on the data
+    (RK4 with the data's sub-steps, :class:`_one_step_error`): the finite-difference
+    acceleration is wrong where one step does not resolve the dynamics.
     """
     nq = model.nq
     x, u, xn = _samples(dataset)
@@ -596,13 +660,13 @@ def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, 
     learned = inertial._learn_idx
     fixed = torch.ones(nb, dtype=torch.bool)
     fixed[learned] = False
-    rhs = rhs - torch.einsum("nikj,kj->ni", Y[:, :, fixed], pi[fixed])
+    rhs = (rhs - torch.einsum("nikj,kj->ni", Y[:, :, fixed], pi[fixed])).reshape(-1)
     whole = inertial.parameterization == "scale"
     parts = [pi[learned]] if whole else [pi_m[learned], pi_rot[learned]]
     A = torch.cat([torch.einsum("nikj,kj->nik", Y[:, :, learned], p) for p in parts], -1)
     A = A.reshape(-1, A.shape[-1])
     norms = A.pow(2).sum(0).sqrt().clamp_min(1e-300)
-    f = _nnls(A / norms, rhs.reshape(-1)) / norms
+    f = _nnls(A / norms, rhs) / norms
     positive = f[f > 0]
     if positive.numel() == 0:
         _log.warning(
@@ -613,7 +677,50 @@ def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, 
     f = f.clamp_min(1e-2 * float(positive.median()))
     n = len(learned)
     mass_f, inertia_f = (f, None) if whole else (f[:n], f[n:])
+    step_error = _one_step_error(model, dataset)
+    out = {"one_step_error": {"guess": step_error.current()}}
     inertial.scale_bodies(mass_f, inertia_f)
-    out = {"mass": mass_f.tolist(), "inertia": (mass_f if whole else inertia_f).tolist()}
-    _log.info("kinematic inertia guess scaled per body: %s", out)
+    out["one_step_error"]["scaled"] = step_error.keep_if_better()
+    out.update(mass=mass_f.tolist(), inertia=(mass_f if whole else inertia_f).tolist())
+    if not whole:
+        with torch.no_grad():
+            pi_s = inertial.dynamic_parameters().double()[learned].reshape(-1)
+        A = Y[:, :, learned].reshape(-1, 10 * n)
+        d = A.pow(2).sum(0).sqrt()
+        d = d.clamp_min(1e-9 * float(d.max()))
+        Ah = A / d
+        G = Ah.T @ Ah + INERTIAL_RIDGE * torch.eye(10 * n, dtype=torch.float64)
+        g = Ah.T @ (rhs - A @ pi_s)
+        theta = inertial.theta.detach().double().clone().requires_grad_(True)
+        opt = torch.optim.LBFGS([theta], max_iter=INERTIAL_FIT_ITERATIONS,
+                                tolerance_grad=1e-12, tolerance_change=1e-14,
+                                line_search_fn="strong_wolfe")  # fmt: skip
+
+        best = [float("inf"), theta.detach().clone()]
+
+        def objective():
+            opt.zero_grad()
+            # (the log-diagonal kept within exp's range: a line-search probe can go far)
+            t = torch.cat([theta[:, :4].clamp(-_LOG_RANGE, _LOG_RANGE), theta[:, 4:]], -1)
+            delta = d * (pi_of_theta(t).reshape(-1) - pi_s)
+            loss = 0.5 * delta @ (G @ delta) - g @ delta
+            if not bool(torch.isfinite(loss.detach())):
+                return torch.tensor(float("inf"), dtype=torch.float64)
+            loss.backward()
+            value = float(loss.detach())
+            if value < best[0]:
+                best[0], best[1] = value, theta.detach().clone()
+            return loss
+
+        with torch.enable_grad():
+            opt.step(objective)
+        best[1][:, :4].clamp_(-_LOG_RANGE, _LOG_RANGE)
+        inertial.set_log_cholesky(best[1])
+        out["one_step_error"]["fitted"] = step_error.keep_if_better()
+        out["rms_torque_before"] = float((A @ pi_s - rhs).pow(2).mean().sqrt())
+        with torch.no_grad():
+            pi_f = inertial.dynamic_parameters().double()[learned].reshape(-1)
+        out["rms_torque_after"] = float((A @ pi_f - rhs).pow(2).mean().sqrt())
+    inertial.from_data = False
+    _log.info("kinematic inertia guess fitted to the data: %s", out)
     return out

@@ -260,11 +260,44 @@ def test_nnls_matches_scipy():
         np.testing.assert_allclose(_nnls(A, b).numpy(), ref, atol=1e-10)
 
 
+def _fine_ur5_data(n=400, dt=1e-3, seed=1):
+    """Noiseless transitions of the true UR5 at a fine step (finite differences accurate)."""
+    system = hs.systems.load("ur5")
+    g = torch.Generator().manual_seed(seed)
+    x = torch.cat([torch.rand(n, 6, generator=g, **F64) * 4 - 2,
+                   torch.rand(n, 6, generator=g, **F64) * 4 - 2], -1)  # fmt: skip
+    u = (torch.rand(n, 6, generator=g, **F64) * 2 - 1) * torch.tensor(system.robot.effort_limit)
+    step = hs.integrators.make_integrator("rk4", system.true_model, dt, substeps=4)
+    with torch.no_grad():
+        xn = step(x, u)
+    return system, data.TransitionDataset(x, u, xn, dt, "ur5", system.angle_mask)
+
+
+def test_a_kinematic_start_fitted_to_data_has_the_true_dynamics():
+    """From the 1 kg-sphere guess, the two fits (body scales, then every parameter over
+    consistent bodies) give the true UR5's M(q) and g(q), every body consistent; the
+    regression's residual torque falls by orders of magnitude."""
+    system, ds = _fine_ur5_data()
+    model = hs.build_model("kinematic", system)
+    fit = hs.scaling.fit_physical_terms(model, ds)
+    assert fit["body_scale"]["rms_torque_after"] < 1e-2 * fit["body_scale"]["rms_torque_before"]
+    params = model.mass.inertial
+    assert not params.from_data
+    eig = torch.linalg.eigvalsh(params.pseudo_inertias().detach())
+    assert bool((eig[:, 0] > 0).all())
+    q = torch.rand(16, 6, generator=torch.Generator().manual_seed(5), **F64) * 4 - 2
+    with torch.no_grad():
+        M, M0 = model.mass_matrix(q), system.true_model.mass_matrix(q)
+        g, g0 = model.potential_gradient(q), system.true_model.potential_gradient(q)
+    assert float((M - M0).norm() / M0.norm()) < 5e-4
+    assert float((g - g0).norm() / g0.norm()) < 5e-4
+
+
 def test_the_body_scale_fit_recovers_wrong_masses_and_inertias():
     """Noiseless transitions of the true UR5 at dt = 1 ms (the finite-difference
     acceleration is then accurate); a start whose masses are a_k and rotational inertias b_k
     times the true ones: the fit returns 1/a_k and 1/b_k, and the model the true dynamics."""
-    system = hs.systems.load("ur5")
+    system, ds = _fine_ur5_data()
     params = ph.InertialParameters(system.robot)
     a = torch.tensor([0.5, 2.0, 1.5, 0.7, 3.0, 1.2], **F64)
     b = torch.tensor([2.0, 0.6, 1.1, 4.0, 0.5, 2.5], **F64)
@@ -272,15 +305,7 @@ def test_the_body_scale_fit_recovers_wrong_masses_and_inertias():
     params.from_data = True
     model = hs.from_urdf(system, mass=ph.PhysicalMassMatrix(params),
                          potential=ph.PhysicalPotential(params))  # fmt: skip
-    g = torch.Generator().manual_seed(1)
-    n, dt = 400, 1e-3
-    x = torch.cat([torch.rand(n, 6, generator=g, **F64) * 4 - 2,
-                   torch.rand(n, 6, generator=g, **F64) * 4 - 2], -1)  # fmt: skip
-    u = (torch.rand(n, 6, generator=g, **F64) * 2 - 1) * torch.tensor(system.robot.effort_limit)
-    step = hs.integrators.make_integrator("rk4", system.true_model, dt, substeps=4)
-    with torch.no_grad():
-        xn = step(x, u)
-    ds = data.TransitionDataset(x, u, xn, dt, "ur5", system.angle_mask)
+    x = ds.x
     fit = hs.scaling.fit_physical_terms(model, ds)
     # (the shoulder's centre of mass is on its vertical axis: its mass moves nothing, the
     # data do not determine it, and the fit floors it)

@@ -100,6 +100,19 @@ def _pi_from_pseudo_inertia(J: torch.Tensor) -> torch.Tensor:
     )
 
 
+def pi_of_theta(theta: torch.Tensor) -> torch.Tensor:
+    r"""Inertial parameters ``(n, 10)`` of log-Cholesky parameters ``(n, 10)``:
+    :math:`J = UU^\top`, :math:`U` upper triangular with diagonal :math:`e^{\theta_{0..3}}`
+    (differentiable; every value is a physically consistent body)."""
+    vals = torch.cat([theta[:, :4].exp(), theta[:, 4:]], -1)
+    U = (
+        torch.zeros(theta.shape[0], 16, dtype=theta.dtype)
+        .index_copy(1, torch.tensor(_U_SLOTS), vals)
+        .reshape(-1, 4, 4)
+    )
+    return _pi_from_pseudo_inertia(U @ U.transpose(-1, -2))
+
+
 def _theta_of(J: torch.Tensor) -> torch.Tensor:
     """The log-Cholesky parameters ``(n, 10)`` of positive-definite pseudo-inertias
     ``(n, 4, 4)``: :math:`J = UU^\top`, :math:`U` upper triangular."""
@@ -248,6 +261,43 @@ class InertialParameters(nn.Module):
             self.theta.copy_(_theta_of(pseudo_inertia(new)).to(self.theta.dtype))
         self.from_data = False
 
+    @torch.no_grad()
+    def set_log_cholesky(self, theta) -> None:
+        r"""Set the learned bodies' log-Cholesky parameters ``(n_learned, 10)``
+        (:func:`pi_of_theta`; ``"log_cholesky"`` only); clears ``from_data``.
+
+        Raises:
+            ShapeError: wrong shape, non-finite values or the ``"scale"`` parameterization.
+        """
+        t = torch.as_tensor(theta, dtype=torch.float64)
+        if self.parameterization == "scale":
+            raise ShapeError("the 'scale' parameterization learns factors, not parameters")
+        if t.shape != tuple(self.theta.shape) or not bool(torch.isfinite(t).all()):
+            raise ShapeError(f"need {tuple(self.theta.shape)} finite values, got {tuple(t.shape)}")
+        self.theta.copy_(t.to(self.theta.dtype))
+        self.from_data = False
+
+    @torch.no_grad()
+    def set_learned_parameters(self, pi) -> None:
+        r"""Set the learned bodies' :math:`\pi` ``(n_learned, 10)`` (``"log_cholesky"``
+        only); clears ``from_data``.
+
+        Raises:
+            ShapeError: wrong shape, non-finite values, a body whose pseudo-inertia is not
+                positive definite, or the ``"scale"`` parameterization.
+        """
+        n = len(self._learn_idx)
+        p = torch.as_tensor(pi, dtype=torch.float64)
+        if self.parameterization == "scale":
+            raise ShapeError("the 'scale' parameterization learns factors, not parameters")
+        if p.shape != (n, 10) or not bool(torch.isfinite(p).all()):
+            raise ShapeError(f"need ({n}, 10) finite inertial parameters, got {tuple(p.shape)}")
+        J = pseudo_inertia(p)
+        if not bool((torch.linalg.eigvalsh(J)[:, 0] > 0).all()):
+            raise ShapeError("every body's pseudo-inertia must be positive definite")
+        self.theta.copy_(_theta_of(J).to(self.theta.dtype))
+        self.from_data = False
+
     @property
     def robot(self) -> PinocchioRobot:
         """Robot whose ``aba``/``mass_matrix``/... use the current parameters."""
@@ -256,14 +306,7 @@ class InertialParameters(nn.Module):
     def _learned(self) -> torch.Tensor:
         if self.parameterization == "scale":
             return self.log_scale.exp().unsqueeze(-1) * self.pi0[self._learn_idx]
-        t = self.theta
-        vals = torch.cat([t[:, :4].exp(), t[:, 4:]], -1)
-        U = (
-            torch.zeros(t.shape[0], 16, dtype=t.dtype)
-            .index_copy(1, torch.tensor(_U_SLOTS), vals)
-            .reshape(-1, 4, 4)
-        )
-        return _pi_from_pseudo_inertia(U @ U.transpose(-1, -2))
+        return pi_of_theta(self.theta)
 
     def dynamic_parameters(self) -> torch.Tensor:
         r"""Current :math:`\pi`, ``(nb, 10)`` (differentiable w.r.t. the parameters)."""
