@@ -144,7 +144,7 @@ def test_wrapped_measurement_gives_the_same_input(cartpole):
 
 
 def test_failed_qp_applies_the_previous_plan_and_is_counted(cartpole, monkeypatch):
-    mpc = _mpc(cartpole.true_model, recover=False)
+    mpc = _mpc(cartpole.true_model)
     x = torch.tensor([0.1, 0.2, 0.0, 0.0], dtype=torch.float64)
     mpc(x, 0)
     expected = mpc.plan[1][1]
@@ -160,29 +160,6 @@ def test_failed_qp_applies_the_previous_plan_and_is_counted(cartpole, monkeypatc
     np.testing.assert_allclose(u.numpy(), expected)
     assert mpc.records[-1].fallback and not mpc.records[-1].ok
     assert mpc.timing_summary()["fallback"] == 1
-
-
-def test_a_failed_real_time_iteration_is_recovered_by_the_sqp_step(cartpole, monkeypatch):
-    """With recover=True (default) a failed RTI QP is followed by the warm-started SQP of
-    the SQP mode: the applied input is the one an SQP-mode controller with the same
-    history applies, the step is recorded as recovered (ok, no fallback)."""
-    rti, sqp = _mpc(cartpole.true_model), _mpc(cartpole.true_model, mode="sqp")
-    x0 = torch.tensor([0.1, 0.2, 0.0, 0.0], dtype=torch.float64)
-    torch.testing.assert_close(rti(x0, 0), sqp(x0, 0), rtol=0, atol=0)
-    real = rti._rti.qp.solve
-
-    def failing(*args, **kw):
-        step = real(*args, **kw)
-        step.ok = False
-        return step
-
-    monkeypatch.setattr(rti._rti.qp, "solve", failing)
-    x1 = torch.tensor([0.12, 0.18, 0.1, -0.2], dtype=torch.float64)
-    u = rti(x1, 1)
-    torch.testing.assert_close(u, sqp(x1, 1), rtol=1e-12, atol=1e-12)
-    rec = rti.records[-1]
-    assert rec.recovered and rec.ok and not rec.fallback
-    assert rti.timing_summary()["recovered"] == 1 and rti.timing_summary()["fallback"] == 0
 
 
 def test_late_steps_are_reported(cartpole, caplog):
@@ -234,7 +211,6 @@ def test_bad_measurements_are_refused(cartpole, x, error):
         (dict(mode="fast"), UnknownNameError),
         (dict(time_budget=-1.0), InvalidValueError),
         (dict(terminal_cost="huge"), InvalidValueError),
-        (dict(recover="yes"), InvalidValueError),
     ],
 )
 def test_options_out_of_range_are_refused(kw, error):

@@ -41,7 +41,7 @@ import enum
 import logging
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -98,12 +98,6 @@ class MPCOptions:
         terminal_cost: ``"lqr"`` (the DARE's :math:`P`, default), or a terminal weight
             :math:`Q_F` (scalar, diagonal or matrix, e.g. a swing-up task's heavy
             :math:`q_F I`), to which :math:`P` is added.
-        recover: when a real-time iteration's QP fails (or a step's SQP returns non-finite
-            values), solve again before falling back: a warm-started SQP from the shifted
-            plan and the measured state (``max_iterations``), whose finite iterate is
-            applied (converged or not, as in ``SQP`` mode). Such a step is usually over its
-            budget and is recorded so (``recovered`` in its record); ``False``: apply the
-            previous plan's input at once.
     """
 
     horizon: float = 1.5
@@ -115,7 +109,6 @@ class MPCOptions:
     initial_iterations: int = 200
     time_budget: float | None = None
     terminal_cost: object = "lqr"
-    recover: bool = True
 
     def __post_init__(self) -> None:
         for name in ("horizon", "dt"):
@@ -137,10 +130,6 @@ class MPCOptions:
         ):
             raise InvalidValueError(
                 f"time_budget must be positive seconds, got {self.time_budget!r}"
-            )
-        if not isinstance(self.recover, bool):
-            raise InvalidValueError(
-                f"MPCOptions.recover must be True or False, got {self.recover!r}"
             )
         if isinstance(self.terminal_cost, str) and self.terminal_cost != "lqr":
             raise InvalidValueError(
@@ -175,8 +164,6 @@ class MPCStepRecord:
         late: ``solve_s`` exceeded the time budget.
         iterations: QP iterations (RTI) or SQP iterations (SQP mode).
         max_defect: dynamics defect at the linearisation point (RTI) or of the result (SQP).
-        recovered: the step's first solve failed and a recovery solve
-            (:attr:`MPCOptions.recover`) gave the applied input.
     """
 
     step: int
@@ -189,7 +176,6 @@ class MPCStepRecord:
     late: bool
     iterations: int
     max_defect: float
-    recovered: bool = False
 
 
 @dataclass
@@ -425,42 +411,19 @@ class MPCController(Policy):
             rti.prepare(z, y)
             step = rti.feedback(xm)
         except NonFiniteError as exc:
-            _log.debug("MPC real-time iteration failed (%s)", exc)
-            return self._recover(xm, t0, z, y, plan.w, 0.0, 0.0)
+            _log.warning("MPC real-time iteration failed (%s); applying the fallback", exc)
+            u = self._fallback_input()
+            self._plan = _Plan(z, y, plan.w)
+            return u, self._record(t0, 0.0, 0.0, False, True, 0, np.inf)
         if not step.ok:
-            return self._recover(xm, t0, z, y, plan.w, step.prepare_s, step.feedback_s)
+            u = self._fallback_input()
+            self._plan = _Plan(z, y, plan.w)  # keep predicting along the shifted plan
+            return u, self._record(t0, step.prepare_s, step.feedback_s, False, True, 0, np.inf)
         self._plan = _Plan(step.z, step.y, step.w)
         u = self.nlp.unpack(step.z)[1][0]
         return u, self._record(
             t0, step.prepare_s, step.feedback_s, True, False, step.qp_iterations, step.max_defect
         )
-
-    def _recover(self, xm, t0, z, y, w, prep, fb):
-        """After a failed solve: the recovery solve of :attr:`MPCOptions.recover`, else the
-        fallback (the previous plan's input; the shifted plan kept for predicting)."""
-        u = self._fallback_input()  # the previous plan's, read before it is replaced
-        self._plan = _Plan(z, y, w)  # keep predicting along the shifted plan
-        if not self.options.recover:
-            return u, self._record(t0, prep, fb, False, True, 0, np.inf)
-        nlp = self.nlp
-        nlp.set_initial_state(xm)
-        z = z.copy()
-        z[nlp.x_index[0]] = xm
-        try:
-            res = solve_nlp(nlp, z, SQPOptions(max_iterations=self.options.max_iterations),
-                            multipliers=(y, w))  # fmt: skip
-        except NonFiniteError:
-            res = None
-        if res is not None and bool(np.all(np.isfinite(res.z))):
-            # as in SQP mode, an unconverged but finite iterate is the best plan at hand
-            self._plan = _Plan(res.z.copy(), res.multipliers.copy(), res.bound_multipliers.copy())
-            rec = self._record(t0, prep, time.perf_counter() - t0, res.success, False,
-                               res.iterations, res.max_defect())  # fmt: skip
-            return nlp.unpack(res.z)[1][0], replace(rec, recovered=True)
-        _log.debug(
-            "MPC recovery solves failed at step %d; applying the fallback", len(self.records)
-        )
-        return u, self._record(t0, prep, fb, False, True, 0, np.inf)
 
     def _sqp_step(self, xm: np.ndarray, t0: float):
         plan, nlp = self._plan, self.nlp
@@ -471,12 +434,14 @@ class MPCController(Policy):
         try:
             res = solve_nlp(nlp, z, opts, multipliers=(y, plan.w))
         except NonFiniteError as exc:
-            _log.debug("MPC SQP failed (%s)", exc)
-            return self._recover(xm, t0, z, y, plan.w, 0.0, 0.0)
+            _log.warning("MPC SQP failed (%s); applying the fallback", exc)
+            self._plan = _Plan(z, y, plan.w)
+            return self._fallback_input(), self._record(t0, 0.0, 0.0, False, True, 0, np.inf)
         fb = time.perf_counter() - t0
         finite = bool(np.all(np.isfinite(res.z)))
         if not finite:
-            return self._recover(xm, t0, z, y, plan.w, 0.0, fb)
+            self._plan = _Plan(z, y, plan.w)
+            return self._fallback_input(), self._record(t0, 0.0, fb, False, True, 0, np.inf)
         # an unconverged iterate is still the best plan at hand: apply it (counted not ok)
         self._plan = _Plan(res.z.copy(), res.multipliers.copy(), res.bound_multipliers.copy())
         u = nlp.unpack(res.z)[1][0]
@@ -498,7 +463,6 @@ class MPCController(Policy):
             "late": int(sum(r.late for r in self.records)),
             "failed": int(sum(not r.ok for r in self.records[1:])),
             "fallback": int(sum(r.fallback for r in self.records)),
-            "recovered": int(sum(r.recovered for r in self.records)),
             "startup_s": None if self.startup is None else float(self.startup.timings.total),
             "startup_iterations": None if self.startup is None else int(self.startup.iterations),
             "startup_success": None if self.startup is None else bool(self.startup.success),

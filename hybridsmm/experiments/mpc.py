@@ -228,7 +228,6 @@ def run_mpc(
         "late_steps": int(sum(e["steps"]["late"] for e in episodes)),
         "failed_steps": int(sum(e["steps"]["failed"] for e in episodes)),
         "fallback_steps": int(sum(e["steps"]["fallback"] for e in episodes)),
-        "recovered_steps": int(sum(e["steps"]["recovered"] for e in episodes)),
         "startup_converged": int(sum(bool(e["steps"]["startup_success"]) for e in episodes)),
     }
     config = {
@@ -239,7 +238,6 @@ def run_mpc(
         "seed": seed,
         "horizon_s": opts.horizon,
         "dt": opts.dt,
-        "recover": opts.recover,
         "mode": opts.mode.value,
         "hessian": opts.hessian,
         "method": opts.method,
