@@ -435,7 +435,8 @@ def fit_physical_terms(model: StructuredMechanicalModel, dataset) -> dict:
     r"""Set the learnable gears, armature and joint-friction coefficients of ``model`` to
     the linear least-squares fit of the manipulator equation to ``dataset`` (module
     docstring), after scaling a naive (``start="kinematic"``) set of inertial parameters
-    per body to the data (:func:`_fit_body_scales`); every other term stays as it is.
+    per body to the data (the module docstring's last rule); every other term stays as it
+    is.
 
     Returns:
         the fitted values, ``{"gear": [...], "armature": [...], "viscous": [...],

@@ -63,6 +63,7 @@ __all__ = [
     "PhysicalPotential",
     "PARAMETERIZATIONS",
     "INERTIA_STARTS",
+    "pi_of_theta",
     "pseudo_inertia",
 ]
 
@@ -264,7 +265,7 @@ class InertialParameters(nn.Module):
     @torch.no_grad()
     def set_log_cholesky(self, theta) -> None:
         r"""Set the learned bodies' log-Cholesky parameters ``(n_learned, 10)``
-        (:func:`pi_of_theta`; ``"log_cholesky"`` only); clears ``from_data``.
+        (:func:`~hybridsmm.components.physical.pi_of_theta`; ``"log_cholesky"`` only); clears ``from_data``.
 
         Raises:
             ShapeError: wrong shape, non-finite values or the ``"scale"`` parameterization.
