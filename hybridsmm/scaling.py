@@ -642,7 +642,20 @@ def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, 
     xm = x + 0.5 * dx
     q, v = xm[:, :nq], xm[:, nq:]
     acc = dx[:, nq:] / float(dataset.dt)
-    Y = torch.from_numpy(inertial.robot.joint_torque_regressor(q.numpy(), v.numpy(), acc.numpy()))
+    robot = inertial.robot
+
+    def mine(term) -> bool:  # a physical term on these very parameters
+        return getattr(term, "inertial", None) is inertial
+
+    in_mass = any(mine(t) for t in _known(model.mass))
+    in_potential = any(mine(t) for t in _known(model.potential))
+    qn, vn, an = q.numpy(), v.numpy(), acc.numpy()
+    # Y(q, q̇, q̈) holds the inertial and the gravity torques; keep the part these
+    # parameters own in the model (M and C, V, or both)
+    gravity = torch.from_numpy(robot.joint_torque_regressor(qn, 0 * vn, 0 * an))
+    Y = gravity if not in_mass else torch.from_numpy(robot.joint_torque_regressor(qn, vn, an))
+    if in_mass and not in_potential:
+        Y = Y - gravity
     with torch.no_grad():
         pi = inertial.dynamic_parameters().double()
     nb = pi.shape[0]
@@ -658,6 +671,14 @@ def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, 
         rhs = rhs + t.force(q, u).double()
     for t in _known(model.dissipation_term):
         rhs = rhs + t.force(q, v).double()
+    with torch.no_grad():  # the other known rigid-body terms move to the right
+        for t in _known(model.mass):
+            if not mine(t):
+                Ma = (t.mass_matrix(q) @ acc.unsqueeze(-1)).squeeze(-1)
+                rhs = rhs - (Ma + t.coriolis_force(q, v)).double()
+        for t in _known(model.potential):
+            if not mine(t):
+                rhs = rhs - t.gradient(q).double()
     learned = inertial._learn_idx
     fixed = torch.ones(nb, dtype=torch.bool)
     fixed[learned] = False

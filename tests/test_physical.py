@@ -322,3 +322,22 @@ def test_the_body_scale_fit_recovers_wrong_masses_and_inertias():
             model.mass_matrix(q), system.true_model.mass_matrix(q), rtol=2e-2, atol=1e-4
         )
     assert not params.from_data
+
+
+@pytest.mark.parametrize("terms", [("physical", "known"), ("known", "physical")])
+def test_a_kinematic_start_of_one_term_beside_a_known_one(terms):
+    """Only M (or only V) from the kinematic start, the other from the URDF: the fit uses
+    the regressor's part those parameters own and moves the known term to the right; the
+    fitted term matches the true one."""
+    system, ds = _fine_ur5_data()
+    mass, potential = terms
+    model = hs.from_urdf(system, mass=mass, potential=potential, inertia_start="kinematic")
+    hs.scaling.fit_physical_terms(model, ds)
+    q = torch.rand(16, 6, generator=torch.Generator().manual_seed(5), **F64) * 4 - 2
+    with torch.no_grad():
+        if mass == "physical":
+            M, M0 = model.mass_matrix(q), system.true_model.mass_matrix(q)
+            assert float((M - M0).norm() / M0.norm()) < 5e-3
+        else:
+            g, g0 = model.potential_gradient(q), system.true_model.potential_gradient(q)
+            assert float((g - g0).norm() / g0.norm()) < 5e-3
