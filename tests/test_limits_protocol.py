@@ -167,12 +167,19 @@ def test_cli_generalization_on_an_arm_and_a_urdf_path(tmp_path, capsys):
 
 def test_arms_preset_runs_the_cheapest_informative_cells_first():
     cells = _order(load_study("arms").cells)
-    assert len(cells) == 2 * 4 * 2 * 3
-    first = cells[:8]
+    assert len(cells) == 2 * 5 * 2 * 3
+    # the kinematic-tree SMM-C's N = 1024 cells first (seed 0 of both robots, then 1-2),
+    # then seed 0 of the other four models
+    kin = cells[:6]
+    assert {c.params["model"] for c in kin} == {"kinematic"}
+    assert [c.params["seed"] for c in kin[:2]] == [0, 0]
+    assert {c.params["n_train"] for c in kin} == {1024}
+    first = cells[6:14]
     assert {c.params["seed"] for c in first} == {0} and {c.params["n_train"] for c in first} == {
         1024
     }
     assert {c.params["model"] for c in first} == {"bbnn", "smmc", "smm", "prior"}
     assert {c.params["system"] for c in cells} == {"ur5", "panda_arm"}
-    assert all(c.params["n_train"] == 4096 for c in cells[24:])
+    assert all(c.params["n_train"] == 4096 for c in cells[30:])
+    assert {c.params["model"] for c in cells[30:]} == {"bbnn", "smmc", "kinematic", "smm", "prior"}
     assert all(c.params["qnet"] == "auto" for c in cells)
