@@ -562,8 +562,9 @@ def _nnls(A: torch.Tensor, b: torch.Tensor, iterations: int = 100) -> torch.Tens
 
 
 class _one_step_error:
-    """The model's one-step prediction error on (up to ``_MAX_SAMPLES`` of) the data, RK4
-    with the data's sub-steps (``meta["substeps"]``): the judge of each start fit, which
+    """The one-step prediction error on (up to ``_MAX_SAMPLES`` of) the data of the
+    model's network-free part (its learned :math:`\tilde F`, not yet calibrated, left out),
+    RK4 with the data's sub-steps (``meta["substeps"]``): the judge of each start fit, which
     keeps the parameters it had when a fit does not lower it (a fit on finite-difference
     accelerations can be wrong where the step does not resolve the dynamics)."""
 
@@ -574,7 +575,15 @@ class _one_step_error:
         self.x, self.u, self.xn = (t.double() for t in _samples(dataset))
         self.mask = tuple(dataset.angle_mask)
         sub = int(dataset.meta.get("substeps", 1)) if isinstance(dataset.meta, dict) else 1
-        self.step = make_integrator("rk4", model, float(dataset.dt), max(sub, 1))
+        known = _known(model.dissipation_term)
+        rigid = StructuredMechanicalModel(
+            model.mass,
+            model.potential,
+            input_matrix=model.input,
+            dissipation=known[0] if len(known) == 1 else ZeroDissipation(model.nq),
+            angle_mask=model.angle_mask,
+        )
+        self.step = make_integrator("rk4", rigid, float(dataset.dt), max(sub, 1))
         self.saved = self._state()
         self.best = self._error()
 
