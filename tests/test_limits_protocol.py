@@ -183,3 +183,19 @@ def test_arms_preset_runs_the_cheapest_informative_cells_first():
     assert all(c.params["n_train"] == 4096 for c in cells[30:])
     assert {c.params["model"] for c in cells[30:]} == {"bbnn", "smmc", "kinematic", "smm", "prior"}
     assert all(c.params["qnet"] == "auto" for c in cells)
+
+
+def test_a_step_that_overflows_is_unresolved_not_an_exception():
+    """The SO-101 (example-robot-data; 10 N·m on links of ~0.1 kg) under its limits at one
+    RK4 step of 0.05 s: some steps overflow to Inf inside the integrator. The resolution
+    check reports those as unresolved (e = inf) instead of raising the model's finiteness
+    error, and the resolved ones keep their finite errors."""
+    from hybridsmm.data.sampling import _limits_draw, resolution_errors
+
+    so101 = hs.systems.load(hs.systems.example_robot_urdf("so_arm_description/urdf/so101.urdf"))
+    x, u = _limits_draw(so101, 16, 0, 1, 1.0, 1.0)
+    err = resolution_errors(so101, x, u, 0.05, "rk4", 1)
+    assert err.shape == (16,)
+    assert bool(torch.isinf(err).any())
+    fine = resolution_errors(so101, x, u, 1e-4, "rk4", 1)
+    assert bool(torch.isfinite(fine).all()) and float(fine.max()) < 1e-6

@@ -19,7 +19,7 @@ import torch
 
 from .. import protocol
 from ..angles import wrap_state
-from ..exceptions import DataError
+from ..exceptions import DataError, NonFiniteError
 from ..protocol import DT, STATE_RANGE, U_CLIP, U_STD, paper_noise_std, paper_test_size
 from ..systems import System
 from ..systems import load as load_system
@@ -61,9 +61,22 @@ UNRESOLVED = ("error", "flag")
 
 
 def _true_step(system: System, x, u, dt: float, integrator: str, substeps: int = 1):
+    """One step of the true system; a sample whose step overflows (a step too coarse for
+    its dynamics: an RK4 stage reaches Inf) comes back as Inf, never as an exception
+    (the model's own finiteness check raises for the whole batch, so those samples are
+    stepped one by one)."""
     step = system.discrete(dt, integrator, substeps)
     with torch.no_grad():  # no derivatives: the Pinocchio bridge runs its plain kernels
-        return step.step_unchecked(x, u)
+        try:
+            return step.step_unchecked(x, u)
+        except NonFiniteError:
+            out = torch.full_like(x, math.inf)
+            for i in range(x.shape[0]):
+                try:
+                    out[i] = step.step_unchecked(x[i : i + 1], u[i : i + 1])[0]
+                except NonFiniteError:
+                    pass
+            return out
 
 
 def resolution_errors(
