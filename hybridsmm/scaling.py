@@ -308,11 +308,11 @@ def calibrate(model: DynamicsModel, dataset, *, overwrite: bool = False) -> Data
 
 
 #: ridge weight of the all-parameter fit of a kinematic inertia start, on columns of unit
-#: norm (:func:`_fit_body_scales`): directions the data determine ten times less than
+#: norm (:func:`_fit_kinematic_start`): directions the data determine ten times less than
 #: this stay at the scaled guess
 INERTIAL_RIDGE = 1e-6
 #: L-BFGS iterations of the all-parameter fit of a kinematic inertia start
-#: (:func:`_fit_body_scales`)
+#: (:func:`_fit_kinematic_start`)
 INERTIAL_FIT_ITERATIONS = 2000
 
 _LOG_RANGE = 30.0  # |log| of a Cholesky factor's diagonal in the fit: e^±30, far past any body
@@ -461,7 +461,7 @@ def fit_physical_terms(model: StructuredMechanicalModel, dataset) -> dict:
     fr = _friction_terms(model)
     fr = fr[0] if fr else None
     inertial = [m for m in model.modules() if isinstance(m, InertialParameters) and m.from_data]
-    body_scales = _fit_body_scales(model, inertial[0], dataset) if inertial else None
+    body_scales = _fit_kinematic_start(model, inertial[0], dataset) if inertial else None
     if arm is None and gear is None and fr is None:
         for m in model.modules():
             if hasattr(m, "from_data"):
@@ -561,7 +561,7 @@ def _nnls(A: torch.Tensor, b: torch.Tensor, iterations: int = 100) -> torch.Tens
     return s
 
 
-class _one_step_error:
+class _OneStepError:
     """The one-step prediction error on (up to ``_MAX_SAMPLES`` of) the data of the
     model's network-free part (its learned :math:`\tilde F`, not yet calibrated, left out),
     RK4 with the data's sub-steps (``meta["substeps"]``): the judge of each start fit, which
@@ -611,7 +611,7 @@ class _one_step_error:
         return e
 
 
-def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, list[float]]:
+def _fit_kinematic_start(model, inertial: InertialParameters, dataset) -> dict[str, list[float]]:
     r"""Put a naive start of learned inertial parameters into the data's units, in two
     linear fits of the manipulator equation at each transition's midpoint (it is linear in
     the inertial parameters, :math:`Y(q, \dot q, \ddot q)\pi = Bu + F_{\text{known}}`, with
@@ -640,7 +640,7 @@ def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, 
        the guess or moves as far as consistency needs.
 
     Each fit is kept only if it lowers the model's one-step prediction error on the data
-    (RK4 with the data's sub-steps, :class:`_one_step_error`): the finite-difference
+    (RK4 with the data's sub-steps, :class:`_OneStepError`): the finite-difference
     acceleration is wrong where one step does not resolve the dynamics.
     """
     nq = model.nq
@@ -708,7 +708,7 @@ def _fit_body_scales(model, inertial: InertialParameters, dataset) -> dict[str, 
     f = f.clamp_min(1e-2 * float(positive.median()))
     n = len(learned)
     mass_f, inertia_f = (f, None) if whole else (f[:n], f[n:])
-    step_error = _one_step_error(model, dataset)
+    step_error = _OneStepError(model, dataset)
     out = {"one_step_error": {"guess": step_error.current()}}
     inertial.scale_bodies(mass_f, inertia_f)
     out["one_step_error"]["scaled"] = step_error.keep_if_better()
