@@ -422,6 +422,16 @@ def _samples(dataset):
     return x, u, xn
 
 
+def _midpoints(x, xn, dataset, nq: int):
+    r"""Midpoint ``q, v`` of each transition (the angles of ``x'`` unwrapped next to ``x``) and
+    the acceleration by differences, :math:`(\dot q' - \dot q)/\Delta t`, each ``(n, nq)``:
+    where the linear fits of the manipulator equation evaluate it."""
+    mask = tuple(dataset.angle_mask)
+    dx = wrap_state(xn - x, mask) if any(mask) else xn - x
+    xm = x + 0.5 * dx
+    return xm[:, :nq], xm[:, nq:], dx[:, nq:] / float(dataset.dt)
+
+
 def _has_from_data_terms(model) -> bool:
     return any(getattr(m, "from_data", False) for m in model.modules())
 
@@ -470,12 +480,7 @@ def fit_physical_terms(model: StructuredMechanicalModel, dataset) -> dict:
     x, u, xn = _samples(dataset)
     dtype = next((p.dtype for p in model.parameters()), torch.float64)
     x, u, xn = x.to(dtype), u.to(dtype), xn.to(dtype)
-    mask = tuple(dataset.angle_mask)
-    # midpoint of each step (angles of x' unwrapped next to x), acceleration by differences
-    dx = wrap_state(xn - x, mask) if any(mask) else xn - x
-    xm = x + 0.5 * dx
-    q, v = xm[:, :nq], xm[:, nq:]
-    acc = dx[:, nq:] / float(dataset.dt)
+    q, v, acc = _midpoints(x, xn, dataset, nq)
     # residual of the equation with the learnable terms removed: y = M0 a + Cv + ∇V - F0 - B0 u
     lhs = (model.mass.mass_matrix(q) @ acc.unsqueeze(-1)).squeeze(-1)
     lhs = lhs + model.mass.coriolis_force(q, v) + model.potential.gradient(q)
@@ -646,11 +651,7 @@ def _fit_kinematic_start(model, inertial: InertialParameters, dataset) -> dict[s
     nq = model.nq
     x, u, xn = _samples(dataset)
     x, u, xn = x.double(), u.double(), xn.double()
-    mask = tuple(dataset.angle_mask)
-    dx = wrap_state(xn - x, mask) if any(mask) else xn - x
-    xm = x + 0.5 * dx
-    q, v = xm[:, :nq], xm[:, nq:]
-    acc = dx[:, nq:] / float(dataset.dt)
+    q, v, acc = _midpoints(x, xn, dataset, nq)
     robot = inertial.robot
 
     def mine(term) -> bool:  # a physical term on these very parameters
