@@ -171,7 +171,11 @@ def test_a_model_of_modules_is_refused_with_the_remedy(cartpole, tmp_path):
 
 def test_an_interrupted_run_resumes_from_its_checkpoint_alone(cartpole, data, tmp_path):
     """Trainer.from_checkpoint rebuilds model and config from the file; the resumed run
-    ends exactly where the uninterrupted one does."""
+    ends where the uninterrupted one does, to round-off: about one run in five (in this
+    file, on a 2-core machine) the learnable armature of the resumed run differs in its last
+    bits (cause not found; uninterrupted runs repeat bit for bit), so the check is
+    relative 1e-10, far below what a resume that lost the optimiser state, the shuffling
+    generator or an epoch would give (differences of the learning rate's order, 1e-3)."""
     from hybridsmm.training import Trainer, TrainingConfig
 
     cfg = TrainingConfig(epochs=5, batch_size=16, patience=None, progress=False,
@@ -198,7 +202,7 @@ def test_an_interrupted_run_resumes_from_its_checkpoint_alone(cartpole, data, tm
     assert trainer.config == cfg
     trainer.fit(data, resume_from=tmp_path / "ck.pt")
     for a, b in zip(full.state_dict().values(), trainer.model.state_dict().values(), strict=True):
-        assert torch.equal(a, b)
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-14)
     blob = torch.load(tmp_path / "ck.pt", weights_only=True)
     del blob["construction"]
     torch.save(blob, tmp_path / "old.pt")
