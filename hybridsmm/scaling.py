@@ -78,7 +78,7 @@ from .components import (
     ZeroDissipation,
     ZeroPotential,
 )
-from .components.physical import pi_of_theta
+from .components.physical import pi_of_theta, point_mass_part
 from .exceptions import DataError
 from .models import BlackBoxModel, DynamicsModel, StructuredMechanicalModel
 
@@ -670,11 +670,7 @@ def _fit_kinematic_start(model, inertial: InertialParameters, dataset) -> dict[s
         pi = inertial.dynamic_parameters().double()
     nb = pi.shape[0]
     Y = Y.reshape(Y.shape[0], nq, nb, 10)
-    # the point-mass part of each body (mass, first moment, parallel-axis inertia)
-    c = pi[:, 1:4] / pi[:, :1].clamp_min(1e-300)
-    cc = torch.stack([c[:, 1] ** 2 + c[:, 2] ** 2, -c[:, 0] * c[:, 1], c[:, 0] ** 2 + c[:, 2] ** 2,
-                      -c[:, 0] * c[:, 2], -c[:, 1] * c[:, 2], c[:, 0] ** 2 + c[:, 1] ** 2], -1)  # fmt: skip
-    pi_m = torch.cat([pi[:, :4], pi[:, :1] * cc], -1)
+    pi_m = point_mass_part(pi)  # mass, first moment, parallel-axis inertia
     pi_rot = pi - pi_m
     rhs = torch.zeros(x.shape[0], nq, dtype=torch.float64)
     for t in _known(model.input):

@@ -64,6 +64,7 @@ __all__ = [
     "PARAMETERIZATIONS",
     "INERTIA_STARTS",
     "pi_of_theta",
+    "point_mass_part",
     "pseudo_inertia",
 ]
 
@@ -99,6 +100,20 @@ def _pi_from_pseudo_inertia(J: torch.Tensor) -> torch.Tensor:
     return torch.cat(
         [J[..., 3, 3].unsqueeze(-1), J[..., :3, 3], inertia[..., _I_ROWS, _I_COLS]], -1
     )
+
+
+def point_mass_part(pi: torch.Tensor) -> torch.Tensor:
+    r"""The point-mass part of inertial parameters ``(..., 10) -> (..., 10)``: the mass and
+    first moment, and the parallel-axis inertia :math:`m(\lvert c\rvert^2 \mathbb 1 -
+    cc^\top)` of the mass at the centre of mass :math:`c = h/m` (Pinocchio's order);
+    ``pi - point_mass_part(pi)`` is the rotational inertia about the centre of mass."""
+    m, h = pi[..., :1], pi[..., 1:4]
+    c = h / m.clamp_min(1e-300)
+    eye = torch.eye(3, dtype=pi.dtype)
+    par = m[..., None] * (
+        c.pow(2).sum(-1)[..., None, None] * eye - c[..., :, None] * c[..., None, :]
+    )
+    return torch.cat([pi[..., :4], par[..., _I_ROWS, _I_COLS]], -1)
 
 
 def pi_of_theta(theta: torch.Tensor) -> torch.Tensor:
@@ -248,13 +263,7 @@ class InertialParameters(nn.Module):
         else:
             pi = self._learned().double()
             m, h = pi[:, :1], pi[:, 1:4]
-            c = h / m
-            # parallel-axis part m (|c|² 1 - c cᵀ) in Pinocchio's order of I
-            eye = torch.eye(3, dtype=torch.float64)
-            par = m[..., None] * (
-                c.pow(2).sum(-1)[:, None, None] * eye - c[:, :, None] * c[:, None, :]
-            )
-            par = par[:, _I_ROWS, _I_COLS]
+            par = point_mass_part(pi)[:, 4:]
             rot = pi[:, 4:] - par
             new = torch.cat(
                 [a[:, None] * m, a[:, None] * h, a[:, None] * par + b[:, None] * rot], -1
